@@ -94,15 +94,18 @@ def check_rotation_matrix(R: np.ndarray, name: str = "R", tol: float = 1e-6) -> 
 # --------------------------------------------------------------------------- SO(3)
 
 
+# hat(omega).ravel() = omega @ _HAT_BASIS: one matrix product instead of nine stacks
+_HAT_BASIS = np.array([
+    [0, 0, 0, 0, 0, -1, 0, 1, 0],
+    [0, 0, 1, 0, 0, 0, -1, 0, 0],
+    [0, -1, 0, 1, 0, 0, 0, 0, 0],
+], dtype=float)
+
+
 def hat(omega: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrices [omega]x, shape (..., 3) -> (..., 3, 3)."""
     omega = np.asarray(omega, dtype=float)
-    x, y, z = omega[..., 0], omega[..., 1], omega[..., 2]
-    zero = np.zeros_like(x)
-    return np.stack(
-        [np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)],
-        axis=-2,
-    )
+    return (omega @ _HAT_BASIS).reshape(omega.shape[:-1] + (3, 3))
 
 
 def vee(S: np.ndarray) -> np.ndarray:
@@ -119,9 +122,11 @@ def _angle_coefficients(theta: np.ndarray):
     small = theta < _SMALL_ANGLE
     t = np.where(small, 1.0, theta)
     t2 = t * t
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(t)) / t2)
-    c = np.where(small, 1.0 / 6.0 - theta**2 / 120.0, (t - np.sin(t)) / (t2 * t))
+    sin_t = np.sin(t)
+    th2 = theta * theta
+    a = np.where(small, 1.0 - th2 / 6.0, sin_t / t)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(t)) / t2)
+    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (t - sin_t) / (t2 * t))
     return a, b, c
 
 

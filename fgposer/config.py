@@ -1,0 +1,36 @@
+"""Configuration: where the shipped configs live, and TOML loading with clear errors.
+
+The repository's top-level ``configs/`` folder is installed as the package ``fgposer.configs``
+(pyproject.toml), so the same relative names work from a checkout and from a wheel.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+
+def config_path(relative: str) -> Path:
+    """Path of a shipped config file, e.g. ``config_path("sensors/totalcapture13.toml")``."""
+    try:
+        root = Path(str(resources.files("fgposer.configs")))
+    except ModuleNotFoundError:  # running from a source checkout that is not installed
+        root = Path(__file__).resolve().parent.parent / "configs"
+    path = root / relative
+    if not path.is_file():
+        raise FileNotFoundError(f"no shipped config {relative!r} (looked for {path})")
+    return path
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file; raise ValueError naming the file for a missing file or bad syntax."""
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ValueError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path}: invalid TOML: {err}") from None

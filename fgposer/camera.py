@@ -255,17 +255,18 @@ class Camera:
             R = exp_so3(check_finite(array("rvec_cam_world", (3,)), "rvec_cam_world"))
         else:
             R = array("R_cam_world", (3, 3))
+        fields = dict(
+            name=d["name"],
+            width_px=d["width_px"],
+            height_px=d["height_px"],
+            K=array("K", (3, 3)),
+            dist=array("dist", (5,)),
+            R_cam_world=R,
+            t_cam_world=array("t_cam_world", (3,)),
+        )
         try:
-            return cls(
-                name=d["name"],
-                width_px=d["width_px"],
-                height_px=d["height_px"],
-                K=array("K", (3, 3)),
-                dist=array("dist", (5,)),
-                R_cam_world=R,
-                t_cam_world=array("t_cam_world", (3,)),
-            )
-        except ValueError as err:
+            return cls(**fields)
+        except ValueError as err:  # a field-level check in __post_init__
             raise ValueError(f"{where}: camera key {err}") from err
 
     # ------------------------------------------------------------------ pose

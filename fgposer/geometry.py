@@ -41,7 +41,7 @@ def check_shape(array: np.ndarray, shape: tuple[int | None, ...], name: str) -> 
     """
     array = np.asarray(array, dtype=float)
     ok = array.ndim == len(shape) and all(
-        want is None or want == got for want, got in zip(shape, array.shape)
+        want is None or want == got for want, got in zip(shape, array.shape, strict=False)
     )
     if not ok:
         expected = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
@@ -86,7 +86,8 @@ def check_rotation_matrix(R: np.ndarray, name: str = "R", tol: float = 1e-6) -> 
         first = tuple(int(i) for i in np.argwhere(np.atleast_1d(bad))[0])
         raise ValueError(
             f"{name}: expected a rotation matrix (orthonormal, det +1) at index {first}, "
-            f"got |R^T R - I| = {np.atleast_1d(err)[first]:.2e}, det = {np.atleast_1d(det)[first]:.4f}"
+            f"got |R^T R - I| = {np.atleast_1d(err)[first]:.2e}, "
+            f"det = {np.atleast_1d(det)[first]:.4f}"
         )
     return R
 

@@ -15,7 +15,6 @@ single truth value.
 
 from __future__ import annotations
 
-import json
 import math
 import numbers
 import os
@@ -28,6 +27,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any, NoReturn
 
 import numpy as np
+import tomli_w
 
 from fgposer.body.segments import canonical_segment
 from fgposer.camera import Camera
@@ -405,53 +405,6 @@ class Recording:
 # --------------------------------------------------------------------------- writing
 
 
-def _toml_key(key: str) -> str:
-    return key if _NAME_RE.match(key) else _toml_value(key)
-
-
-def _toml_value(value: Any) -> str:
-    """One TOML value for the types we write: str, bool, int, float, list, dict (inline)."""
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    elif isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest string that reads back to the same double
-    if isinstance(value, str):  # JSON escapes are TOML basic-string escapes, bar DEL
-        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(item) for item in value) + "]"
-    if isinstance(value, dict):
-        items = (f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
-        return "{" + ", ".join(items) + "}"
-    raise ValueError(f"cannot write a {type(value).__name__} ({value!r}) to TOML")
-
-
-def _toml_document(doc: dict[str, Any]) -> str:
-    """A TOML document: each table's plain keys under its header, then its sub-tables."""
-    lines = [f"# fgposer recording (format version {FORMAT_VERSION}): see docs/recording-format.md"]
-
-    def table(path: tuple[str, ...], data: dict[str, Any]) -> None:
-        plain = {k: v for k, v in data.items() if not isinstance(v, dict)}
-        tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-        if path and (plain or not tables):
-            lines.extend(["", "[" + ".".join(_toml_key(p) for p in path) + "]"])
-        for key, value in plain.items():
-            try:
-                lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
-            except ValueError as exc:
-                raise ValueError(f"[{'.'.join(path)}] {key}: {exc}") from None
-        for key, value in tables.items():
-            table((*path, key), value)
-
-    table((), doc)
-    return "\n".join(lines) + "\n"
-
-
 def save_recording(
     rec: Recording, directory: str | os.PathLike, *, overwrite: bool = False
 ) -> Path:
@@ -509,7 +462,8 @@ def save_recording(
             joint_positions_world=truth.joint_positions_world,
         )
         doc["truth"] = {"file": rel, "joint_names": list(truth.joint_names)}
-    manifest.write_text(_toml_document(doc), encoding="utf-8")
+    header = f"# fgposer recording, format version {FORMAT_VERSION}: docs/recording-format.md\n"
+    manifest.write_text(header + tomli_w.dumps(doc), encoding="utf-8")
     return root
 
 

@@ -184,7 +184,7 @@ def test_every_layout_attaches_to_the_body(skel):
         pts = pose.points_world(segments, offsets)
         assert np.isfinite(pts).all()
         # the layout's left keypoints are on the left (y > 0) for every pair
-        for kp, lm in zip(layout.names, layout.landmarks):
+        for kp, lm in zip(layout.names, layout.landmarks, strict=True):
             i = layout.index(kp)
             if lm.startswith("l_"):
                 assert pts[i, 1] > 0, (name, kp)

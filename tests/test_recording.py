@@ -340,7 +340,7 @@ def test_nan_uv_with_positive_conf(saved: Path) -> None:
 
 
 def test_names_count_disagrees_with_npz(saved: Path) -> None:
-    _edit_manifest(saved, '"left_ear", ', "")
+    _edit_manifest(saved, '    "left_ear",\n', "")
     with pytest.raises(
         RecordingError,
         match=r"recording.toml: \[keypoints.cam0\] field 'names': "

@@ -303,7 +303,7 @@ def _rest_offsets(height_m: float) -> np.ndarray:
 def _rom_from_table(table: dict, names: list[str], dof_joint: list[int], where: str) -> np.ndarray:
     """ROM (D, 2) rad from a table {joint or side-less joint: {dof: [min_deg, max_deg]}}."""
     rom = np.empty((len(names), 2))
-    for d, (name, j) in enumerate(zip(names, dof_joint)):
+    for d, (name, j) in enumerate(zip(names, dof_joint, strict=True)):
         joint = JOINT_NAMES[j]
         dof = name[len(joint) + 1:]
         generic = joint[2:] if _side(joint) else joint

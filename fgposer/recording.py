@@ -29,6 +29,7 @@ from typing import Any, NoReturn
 import numpy as np
 import tomli_w
 
+from fgposer.body.keypoints import LAYOUTS
 from fgposer.body.segments import canonical_segment
 from fgposer.camera import Camera
 from fgposer.geometry import check_finite, check_quat_wxyz, check_rotation_matrix, check_shape
@@ -214,7 +215,17 @@ class KeypointTrack:
 
     def __post_init__(self) -> None:
         layout = _text(self.layout, "layout")
+        if layout not in LAYOUTS:
+            raise ValueError(
+                f"field 'layout': unknown keypoint layout {layout!r}; expected one of "
+                f"{', '.join(sorted(LAYOUTS))}"
+            )
         names = _names(self.names, "names")
+        if names != LAYOUTS[layout].names:
+            raise ValueError(
+                f"field 'names': expected the {layout} keypoint names in order "
+                f"{list(LAYOUTS[layout].names)}, got {list(names)}"
+            )
         t_s = _timestamps(self.t_s)
         uv_px = _float_array(self.uv_px, "uv_px", (t_s.size, None, 2))
         if uv_px.shape[1] != len(names):

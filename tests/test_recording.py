@@ -195,10 +195,16 @@ def test_subject_height_range(height_m: float) -> None:
         Subject(height_m=height_m)
 
 
-def test_constructor_rejects_names_length_mismatch(recording: Recording) -> None:
+def test_constructor_rejects_names_other_than_the_layout(recording: Recording) -> None:
     track = recording.keypoints["cam0"]
-    with pytest.raises(ValueError, match="field 'names': .* 16 names for 17 columns"):
+    with pytest.raises(ValueError, match="field 'names': expected the coco17 keypoint names"):
         dataclasses.replace(track, names=track.names[:-1])
+
+
+def test_constructor_rejects_unknown_layout(recording: Recording) -> None:
+    track = recording.keypoints["cam0"]
+    with pytest.raises(ValueError, match="field 'layout': unknown keypoint layout 'coco18'"):
+        dataclasses.replace(track, layout="coco18")
 
 
 def test_constructor_rejects_truth_frame_count_mismatch(recording: Recording) -> None:

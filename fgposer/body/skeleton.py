@@ -152,20 +152,29 @@ class Skeleton:
 
         Dimensions follow the anthropometric ratios in :mod:`fgposer.body.anthropometry`.
         ``rom`` is a ROM table (dict as in configs/rom.toml) or a path to one; the shipped
-        table by default. ``segment_scale`` multiplies the rest offset of named joints
-        (e.g. ``{"l_knee": 1.05}`` makes the left thigh 5% longer), for subjects measured
-        segment by segment.
+        table by default. ``segment_scale`` scales named bones (their child joints' offsets
+        and the landmarks they carry): ``{"l_thigh": 1.05}`` makes the left thigh 5% longer,
+        for subjects measured segment by segment.
         """
         if not np.isfinite(height_m) or not 0.5 <= height_m <= 2.5:
             raise ValueError(f"height_m: expected a standing height in metres (0.5-2.5), "
                              f"got {height_m}")
         offsets = _rest_offsets(height_m)
+        parents = np.array([-1] + [JOINT_NAMES.index(s[1]) for s in JOINT_SPECS[1:]])
+        landmarks = {
+            name: (JOINT_NAMES.index(segment), offset)
+            for name, (segment, offset) in landmark_offsets(height_m).items()
+        }
         for name, scale in (segment_scale or {}).items():
-            joint = canonical_segment(name)
+            j = JOINT_NAMES.index(canonical_segment(name))
             if not np.isfinite(scale) or scale <= 0:
                 raise ValueError(f"segment_scale[{name!r}]: expected a positive factor, "
                                  f"got {scale}")
-            offsets[JOINT_NAMES.index(joint)] *= scale
+            # a bone's size is the offsets of its child joints and of the points it carries
+            offsets[parents == j] *= scale
+            for lm, (segment, offset) in landmarks.items():
+                if segment == j:
+                    landmarks[lm] = (segment, offset * scale)
 
         names, dof_joint, axes = [], [], []
         for j, (joint, _parent, _kind, dofs) in enumerate(JOINT_SPECS):
@@ -176,11 +185,6 @@ class Skeleton:
         table = rom if isinstance(rom, dict) else load_toml(rom or config_path("rom.toml"))
         where = "ROM table" if isinstance(rom, dict) else str(rom or config_path("rom.toml"))
         rom_rad = _rom_from_table(table, names, dof_joint, where)
-        parents = np.array([-1] + [JOINT_NAMES.index(s[1]) for s in JOINT_SPECS[1:]])
-        landmarks = {
-            name: (JOINT_NAMES.index(segment), offset)
-            for name, (segment, offset) in landmark_offsets(height_m).items()
-        }
         return cls(
             joint_names=JOINT_NAMES,
             parents=parents,

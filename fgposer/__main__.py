@@ -1,0 +1,5 @@
+import sys
+
+from fgposer.cli import main
+
+sys.exit(main())

@@ -1,0 +1,111 @@
+"""The ``fgposer`` command line. Argument parsing and printing only; the library computes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from importlib.metadata import PackageNotFoundError, version
+
+import numpy as np
+
+import fgposer
+from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
+from fgposer.imu import load_sensor_layout
+
+_DEPENDENCIES = ("numpy", "gtsam", "opencv-python-headless", "onnxruntime", "rerun-sdk",
+                 "tomli-w")
+_SENSOR_LAYOUTS = ("totalcapture13", "sparse6")
+
+
+def _versions() -> dict[str, str]:
+    out = {"fgposer": fgposer.__version__, "python": platform.python_version()}
+    for name in _DEPENDENCIES:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _body_summary(height_m: float) -> dict:
+    skel = Skeleton.from_height(height_m)
+    T = np.eye(4)
+    T[2, 3] = skel.standing_root_height()
+    pose = forward_kinematics(skel, T, skel.zero_pose())
+    joints = []
+    for j, name in enumerate(skel.joint_names):
+        dofs = skel.dof_slices[j]
+        joints.append({
+            "name": name,
+            "parent": skel.joint_names[skel.parents[j]] if skel.parents[j] >= 0 else None,
+            "kind": skel.joint_kind[j],
+            "from_parent_m": round(float(np.linalg.norm(skel.offsets[j])), 4),
+            "tpose_world_m": [round(float(v), 4) for v in pose.p_world_joint[j]],
+            "dof": {
+                skel.dof_names[d][len(name) + 1:]: [round(float(v), 1)
+                                                     for v in np.rad2deg(skel.rom_rad[d])]
+                for d in range(dofs.start, dofs.stop)
+            },
+        })
+    return {
+        "height_m": height_m,
+        "joints": skel.n_joints,
+        "dof": skel.n_dof,
+        "root_dof": 6,
+        "skeleton": joints,
+        "keypoint_layouts": {name: layout.n for name, layout in LAYOUTS.items()},
+        "sensor_layouts": {name: len(load_sensor_layout(name)) for name in _SENSOR_LAYOUTS},
+    }
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    versions = _versions()
+    body = _body_summary(args.height)
+    if args.json:
+        print(json.dumps({"versions": versions, "body": body}, indent=2))
+        return 0
+    print("fgposer " + versions.pop("fgposer"))
+    for name, ver in versions.items():
+        print(f"  {name:24s} {ver}")
+    print(f"\nbody model for a {body['height_m']:.2f} m subject: {body['joints']} joints, "
+          f"{body['dof']} joint DoF + {body['root_dof']} root DoF (zero angles = T-pose)")
+    print(f"  {'joint':12s} {'parent':12s} {'kind':7s} {"from parent m":>13s}  DoF [ROM deg]")
+    for joint in body["skeleton"]:
+        dofs = ", ".join(f"{d} [{lo:g}, {hi:g}]" for d, (lo, hi) in joint["dof"].items())
+        print(f"  {joint['name']:12s} {joint['parent'] or '-':12s} {joint['kind']:7s} "
+              f"{joint["from_parent_m"]:7.3f}  {dofs or '(6-DoF root pose)'}")
+    print("\nkeypoint layouts: " + ", ".join(f"{k} ({n})"
+                                             for k, n in body["keypoint_layouts"].items()))
+    print("sensor layouts:   " + ", ".join(f"{k} ({n} IMUs)"
+                                             for k, n in body["sensor_layouts"].items()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fgposer",
+        description="Online 3D human motion capture from body-worn IMUs and one camera.",
+    )
+    parser.add_argument("--version", action="version", version=f"fgposer {fgposer.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    info = sub.add_parser("info", help="print versions and the body model")
+    info.add_argument("--height", type=float, default=1.75, metavar="M",
+                      help="subject height in metres for the body model (default 1.75)")
+    info.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    info.set_defaults(func=_cmd_info)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as err:  # bad input: one clear line, no traceback
+        print(f"fgposer {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""Smoke tests of the real command line, run as a user runs it."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fgposer", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_info_prints_versions_and_body_model():
+    out = run("info")
+    assert out.returncode == 0, out.stderr
+    assert "gtsam" in out.stdout and "22 joints, 47 joint DoF + 6 root DoF" in out.stdout
+    assert "l_knee" in out.stdout and "flexion [-5, 140]" in out.stdout
+
+
+def test_info_json():
+    out = run("info", "--json", "--height", "1.6")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["body"]["dof"] == 47 and doc["body"]["height_m"] == 1.6
+    assert doc["body"]["sensor_layouts"] == {"totalcapture13": 13, "sparse6": 6}
+
+
+def test_bad_argument_is_one_clear_line():
+    out = run("info", "--height", "9")
+    assert out.returncode == 2
+    assert out.stderr.strip() == ("fgposer info: error: height_m: expected a standing height "
+                                  "in metres (0.5-2.5), got 9.0")
+
+
+def test_console_script_is_installed():
+    script = shutil.which("fgposer", path=str(Path(sys.executable).parent))
+    assert script is not None, "pip install . should install the fgposer console script"
+    out = subprocess.run([script, "--version"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("fgposer ")

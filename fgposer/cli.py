@@ -71,11 +71,11 @@ def _cmd_info(args: argparse.Namespace) -> int:
         print(f"  {name:24s} {ver}")
     print(f"\nbody model for a {body['height_m']:.2f} m subject: {body['joints']} joints, "
           f"{body['dof']} joint DoF + {body['root_dof']} root DoF (zero angles = T-pose)")
-    print(f"  {'joint':12s} {'parent':12s} {'kind':7s} {"from parent m":>13s}  DoF [ROM deg]")
+    print(f"  {'joint':12s} {'parent':12s} {'kind':7s} {'from parent m':>13s}  DoF [ROM deg]")
     for joint in body["skeleton"]:
         dofs = ", ".join(f"{d} [{lo:g}, {hi:g}]" for d, (lo, hi) in joint["dof"].items())
         print(f"  {joint['name']:12s} {joint['parent'] or '-':12s} {joint['kind']:7s} "
-              f"{joint["from_parent_m"]:7.3f}  {dofs or '(6-DoF root pose)'}")
+              f"{joint['from_parent_m']:13.3f}  {dofs or '(6-DoF root pose)'}")
     print("\nkeypoint layouts: " + ", ".join(f"{k} ({n})"
                                              for k, n in body["keypoint_layouts"].items()))
     print("sensor layouts:   " + ", ".join(f"{k} ({n} IMUs)"

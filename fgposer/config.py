@@ -7,16 +7,14 @@ The repository's top-level ``configs/`` folder is installed as the package ``fgp
 from __future__ import annotations
 
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 
 def config_path(relative: str) -> Path:
     """Path of a shipped config file, e.g. ``config_path("sensors/totalcapture13.toml")``."""
-    try:
-        root = Path(str(resources.files("fgposer.configs")))
-    except ModuleNotFoundError:  # running from a source checkout that is not installed
+    root = Path(__file__).resolve().parent / "configs"  # installed: fgposer/configs
+    if not root.is_dir():  # a source checkout: the repository's configs/
         root = Path(__file__).resolve().parent.parent / "configs"
     path = root / relative
     if not path.is_file():

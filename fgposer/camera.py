@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from numbers import Integral, Real
 from typing import Any
 
@@ -396,6 +397,7 @@ class Camera:
         dir_cam /= np.linalg.norm(dir_cam, axis=-1, keepdims=True)
         return self.position_world, dir_cam @ self.R_cam_world
 
+    @cached_property
     def _max_r2_in_image(self) -> float:
         """Largest undistorted r2 = x^2 + y^2 over the image corners (dimensionless)."""
         w, h = self.width_px, self.height_px
@@ -423,7 +425,7 @@ class Camera:
         in_front = depth > MIN_DEPTH
         p_cam = np.asarray(p_world, dtype=float) @ self.R_cam_world.T + self.t_cam_world
         r2 = np.sum((p_cam[:, :2] / np.maximum(depth, MIN_DEPTH)[:, None]) ** 2, axis=-1)
-        unfolded = r2 <= 1.1**2 * self._max_r2_in_image()
+        unfolded = r2 <= 1.1**2 * self._max_r2_in_image
         return in_front & inside & unfolded
 
 

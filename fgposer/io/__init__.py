@@ -1,0 +1,1 @@
+"""Readers and writers of external formats (BVH, OpenPose JSON, IMU vendor files, ...)."""

@@ -1,0 +1,113 @@
+"""Noise profiles for the sensor simulator, loaded from ``configs/noise/*.toml``.
+
+A profile has an ``[imu]`` and a ``[keypoints]`` table; every key has a default (the clean,
+noiseless case), so a profile file only names what it changes. Units are in the key names.
+Shipped profiles: ``clean`` (no noise), ``realistic`` (consumer IMUs and an OpenPose-class
+detector, with the figures cited in configs/noise/realistic.toml) and ``harsh``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from fgposer.config import config_path, load_toml
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """IMU error model (per sensor unless said otherwise)."""
+
+    rate_hz: float = 60.0
+    # Orientation: white noise about the sensor's tilt axes and about vertical (deg, 1 sigma).
+    tilt_noise_deg: float = 0.0
+    heading_noise_deg: float = 0.0
+    # Slow heading drift: a random walk of the heading error (deg per sqrt(s)).
+    heading_drift_deg_per_sqrt_s: float = 0.0
+    # Magnetic disturbances: episodes (Poisson, per minute) during which the heading error
+    # rises to +-magnitude and returns (a raised-cosine bump of the given duration).
+    disturbance_rate_per_min: float = 0.0
+    disturbance_duration_s: float = 4.0
+    disturbance_magnitude_deg: float = 0.0
+    # Shared heading offset between the IMU system's world and ours: uniform in +-max (deg).
+    heading_offset_max_deg: float = 180.0
+    # Accelerometer: white noise (m/s^2, 1 sigma per axis per sample) and a constant bias per
+    # sensor and axis (m/s^2, 1 sigma).
+    acc_noise_m_s2: float = 0.0
+    acc_bias_m_s2: float = 0.0
+    # IMU clock minus camera clock (ms): the IMU streams' timestamps are shifted by this.
+    clock_offset_ms: float = 0.0
+
+
+@dataclass(frozen=True)
+class KeypointNoise:
+    """2D detector error model.
+
+    Pixel noise per axis is ``noise_scale * kappa_k * s`` with kappa_k = 2 sigma_k the
+    keypoint's OKS constant and s the square root of the person's projected box area (px),
+    so that noise grows with the person's image size the way OKS measures it.
+    """
+
+    noise_scale: float = 0.0
+    # Self-occluded keypoints (behind another body part, seen from the camera).
+    occluded_noise_factor: float = 1.0
+    conf_visible_mean: float = 1.0
+    conf_visible_std: float = 0.0
+    conf_occluded_mean: float = 1.0
+    conf_occluded_std: float = 0.0
+    # Per keypoint and frame: a random jump of up to outlier_jump_scale * s px, confident.
+    outlier_rate: float = 0.0
+    outlier_jump_scale: float = 0.3
+    # Per frame: the detector swaps the left and right side of the body (all pairs at once).
+    swap_rate: float = 0.0
+    # Per keypoint and frame: not detected (conf 0).
+    miss_rate: float = 0.0
+    # Per frame: no person detected at all.
+    no_detection_rate: float = 0.0
+    rate_hz: float = 30.0  # camera frame rate
+
+
+@dataclass(frozen=True)
+class NoiseProfile:
+    name: str
+    imu: ImuNoise
+    keypoints: KeypointNoise
+
+
+def _section(cls, table: dict, where: str):
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(table) - set(known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; expected some of "
+                         f"{sorted(known)}")
+    values = {}
+    for key, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where}: {key}: expected a number, got {value!r}")
+        if value < 0:
+            raise ValueError(f"{where}: {key}: expected a value >= 0, got {value!r}")
+        values[key] = float(value)
+    for key in ("rate_hz",):
+        if key in values and values[key] <= 0:
+            raise ValueError(f"{where}: {key}: expected a positive rate, got {values[key]}")
+    for key, value in values.items():
+        if key.endswith("_rate") and value > 1:
+            raise ValueError(f"{where}: {key}: expected a probability in [0, 1], got {value}")
+    return cls(**values)
+
+
+def load_noise_profile(name_or_path: str | Path) -> NoiseProfile:
+    """Load a shipped profile by name ("clean", "realistic", "harsh") or a TOML file by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = config_path(f"noise/{name_or_path}.toml")
+    doc = load_toml(path)
+    unknown = set(doc) - {"name", "imu", "keypoints"}
+    if unknown:
+        raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}; expected [imu], "
+                         f"[keypoints] and name")
+    return NoiseProfile(
+        name=str(doc.get("name", path.stem)),
+        imu=_section(ImuNoise, doc.get("imu", {}), f"{path} [imu]"),
+        keypoints=_section(KeypointNoise, doc.get("keypoints", {}), f"{path} [keypoints]"),
+    )

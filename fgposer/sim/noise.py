@@ -64,7 +64,7 @@ class KeypointNoise:
     miss_rate: float = 0.0
     # Per frame: no person detected at all.
     no_detection_rate: float = 0.0
-    rate_hz: float = 30.0  # camera frame rate
+    rate_hz: float = 60.0  # camera frame rate (TotalCapture's, as in the paper)
 
 
 @dataclass(frozen=True)

@@ -183,43 +183,36 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray,
     return np.linalg.norm(gap, axis=-1)
 
 
-def occlusion_radii(skeleton: Skeleton, capsules: Capsules, segments: np.ndarray,
-                    offsets: np.ndarray) -> np.ndarray:
-    """(K, C) m: the radius capsule c has in the occlusion test of keypoint k (0: not tested).
+def occlusion_model(skeleton: Skeleton, capsules: Capsules, segments: np.ndarray,
+                    offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which capsules can hide which keypoint, worked out once in the rest pose.
 
-    ``segments`` (K,) and ``offsets`` (K, 3) m place the keypoints on their bones. Capsules on
-    the keypoint's parent or child bones are not tested; those on its own bone get
-    OWN_CAPSULE_SHRINK times the keypoint's distance from their axis, at most their radius.
-    """
-    parents = skeleton.parents
-    kb, cb = np.asarray(segments)[:, None], capsules.bones[None, :]
-    adjacent = (parents[kb] == cb) | (parents[cb] == kb)
-    own = kb == cb
-    axis_distance = segment_distance(offsets[:, None, :], offsets[:, None, :],
-                                     capsules.start_bone[None], capsules.end_bone[None])
-    radii = np.broadcast_to(capsules.radius_m, own.shape).copy()
-    radii[own] = np.minimum(radii, OWN_CAPSULE_SHRINK * axis_distance)[own]
-    radii[adjacent] = 0.0
-    return radii
-
-
-def keypoint_depth_m(skeleton: Skeleton, capsules: Capsules, segments: np.ndarray,
-                     offsets: np.ndarray) -> np.ndarray:
-    """(K,) m: how deep each keypoint lies inside the capsules of its own and its parent
-    bone (radius minus distance from the axis, at least 0), in the rest pose.
-
-    A joint centre sits on its limb's axis: the occlusion test moves it this far towards the
-    camera, to the skin its detector sees, so that the flesh around it (which the test
-    otherwise crosses on the way in) hides it only from where its limb would be hidden.
+    Args:
+        segments: (K,) joint indices of the keypoints' bones; offsets: (K, 3) m in them.
+    Returns:
+        radii: (K, C) m, the radius capsule c has in the test of keypoint k, 0 where the pair
+            is not tested (module docstring): capsules on the keypoint's own bone get
+            OWN_CAPSULE_SHRINK times the keypoint's distance from their axis (at most their
+            radius); capsules on its parent or child bones, and any other that its flesh
+            touches at rest (distance < radius + depth), are not tested.
+        depth_m: (K,) m, how deep the keypoint lies inside the capsules of its own and
+            parent bones (radius minus distance, at least 0): the test moves the keypoint this
+            far towards the camera, to the skin over a joint centre.
     """
     rest = forward_kinematics(skeleton, np.eye(4), skeleton.zero_pose())
     p_rest = rest.points_world(segments, offsets)  # (K, 3)
     start, end = capsules.axes_world(rest)  # (C, 3) each
     distance = segment_distance(p_rest[:, None], p_rest[:, None], start[None], end[None])
+    radius = np.broadcast_to(capsules.radius_m, distance.shape)
+    parents = skeleton.parents
     kb, cb = np.asarray(segments)[:, None], capsules.bones[None, :]
-    own_or_parent = (kb == cb) | (skeleton.parents[kb] == cb)
-    depth = np.where(own_or_parent, capsules.radius_m[None, :] - distance, 0.0)
-    return np.maximum(depth.max(axis=1), 0.0)
+    own = kb == cb
+    own_or_parent = own | (parents[kb] == cb)
+    depth_m = np.maximum(np.where(own_or_parent, radius - distance, 0.0).max(axis=1), 0.0)
+    touching = distance < radius + depth_m[:, None]
+    skipped = (parents[kb] == cb) | (parents[cb] == kb) | (touching & ~own)
+    radii = np.where(own, np.minimum(radius, OWN_CAPSULE_SHRINK * distance), radius)
+    return np.where(skipped, 0.0, radii), depth_m
 
 
 def self_occluded(camera_position_world: np.ndarray, p_world: np.ndarray,
@@ -231,9 +224,8 @@ def self_occluded(camera_position_world: np.ndarray, p_world: np.ndarray,
         camera_position_world: (3,) m.
         p_world: (F, K, 3) m, keypoints.
         capsule_start_world, capsule_end_world: (F, C, 3) m, capsule axis ends.
-        radii: (K, C) m, from :func:`occlusion_radii` (0 = pair not tested).
-        depth_m: (K,) m, from :func:`keypoint_depth_m`: each keypoint is tested at this
-            distance from its position towards the camera.
+        radii: (K, C) m and depth_m: (K,) m, from :func:`occlusion_model`; each keypoint is
+            tested at depth_m from its position towards the camera.
     """
     to_camera = camera_position_world - p_world
     to_camera /= np.maximum(np.linalg.norm(to_camera, axis=-1, keepdims=True), 1e-12)
@@ -361,8 +353,7 @@ def simulate_keypoints(
 
     capsules = body_capsules(skeleton)
     occluded = self_occluded(camera.position_world, p_world, *capsules.axes_world(pose),
-                             occlusion_radii(skeleton, capsules, segments, offsets),
-                             keypoint_depth_m(skeleton, capsules, segments, offsets))
+                             *occlusion_model(skeleton, capsules, segments, offsets))
 
     # draws in a fixed order and shape (module docstring)
     unit_noise = rng.standard_normal((F, K, 2))

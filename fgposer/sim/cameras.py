@@ -50,6 +50,8 @@ FRAMING_MARGIN_PX = 20.0
 # displacement (m) above which the walking direction is the reference for azimuths.
 LOOK_AT_HEIGHT_OF_STATURE = RING_LOOK_AT_HEIGHT_M / 1.75
 _RADIUS_GROWTH = 1.05
+# The default ring keeps a person 2 m from its centre in view: the nearest approach it allows.
+_NEAREST_APPROACH_M = RING_RADIUS_M - 2.0
 _MIN_DISPLACEMENT_M = 0.5
 _TOP_LEVEL_KEYS = {"camera", "name", "description"}
 
@@ -133,7 +135,7 @@ def cameras_for_motion(
     z = 0). Azimuths are measured from the motion's heading (:func:`motion_heading_deg`)
     rather than from world +x, so cam0 sees a walk from ``first_azimuth_deg`` off its
     direction whatever way the clip walks. The radius starts at ``min_radius_m`` (or at the
-    path's extent + 2.5 m, if larger) and grows by 5% steps until every landmark of the
+    path's extent + 3.5 m, if larger) and grows by 5% steps until every landmark of the
     skeleton (joint centres, face, hands, soles) in every frame projects at least
     ``margin_px`` inside every image; ValueError past ``max_radius_m``.
     ``look_at_height_m`` defaults to 0.51 times the subject's height (0.9 m at 1.75 m).
@@ -146,7 +148,7 @@ def cameras_for_motion(
         look_at_height_m = LOOK_AT_HEIGHT_OF_STATURE * motion.skeleton.height_m
     azimuth_deg = motion_heading_deg(motion) + first_azimuth_deg
     points = motion.points_world(sorted(motion.skeleton.landmarks)).reshape(-1, 3)
-    radius_m = max(min_radius_m, extent_m + 2.5)
+    radius_m = max(min_radius_m, extent_m + _NEAREST_APPROACH_M)
     while radius_m <= max_radius_m:
         cameras = ring_cameras(n, center, radius_m, height_m, width_px, height_px, fx_px,
                                azimuth_deg, look_at_height_m)

@@ -23,14 +23,21 @@ Detector errors (``KeypointNoise``, configs/noise/*.toml), per frame f and keypo
 - misses (miss_rate per in-view keypoint) and frames without a detection
   (no_detection_rate): conf 0, NaN pixels.
 
-Self-occlusion: the body is a set of capsules, one per bone segment, rigid on its bone (table
-below, radii for a 1.75 m subject, scaled with height). Keypoint k is occluded when the line
-segment from the camera centre to it passes closer than a capsule's radius to its axis, for
-every capsule on another bone except the keypoint's parent and child bones (a joint centre
-sits where those meet). The capsules of the keypoint's own bone count with their radius cut
-to 0.9 of the keypoint's distance from the axis, so that a surface point (nose, ear, heel)
-hides when its own body part turns away from the camera (past about 116 deg from facing it)
-and a joint centre on the axis is never hidden by its own bone.
+Self-occlusion: the body is a set of capsules rigid on their bones (``_CAPSULES`` below,
+radii for a 1.75 m subject, scaled with height). Keypoint k is occluded when the line segment
+from the camera centre to it passes closer to a capsule's axis than the capsule's radius.
+Three rules keep a keypoint from being hidden by the flesh it sits in (worked out once, in
+the rest pose, by :func:`occlusion_model`):
+
+- a joint centre lies inside its limb: it is tested from the skin facing the camera, i.e.
+  moved towards the camera by its depth inside its own and parent bones' capsules;
+- capsules on the keypoint's parent and child bones, and any other capsule that the
+  keypoint's flesh touches at rest (a shoulder centre lies 4-6 cm outside the chest
+  capsules), are not tested;
+- capsules of the keypoint's own bone are tested with their radius cut to 0.9 of the
+  keypoint's distance from their axis: a surface point (nose, ear, heel) hides when its own
+  body part turns away from the camera (past about 116 deg from facing it), while a joint
+  centre on the axis is never hidden by its own bone.
 
 Frames: one per ``noise.rate_hz`` over the motion's times, which must be a whole fraction of
 the motion's rate (every k-th motion frame is used; ValueError otherwise: resample the motion

@@ -1,0 +1,373 @@
+"""Retargeting: a BVH motion becomes a Motion of our Skeleton.
+
+1. **Names.** Each of our joints is matched to a BVH joint by a list of names used by the
+   common skeleton families (Daz ``hip/lThigh/lShin``, CMU/cgspeed MotionBuilder
+   ``Hips/LeftUpLeg/LeftLeg``, 3dsMax ``Hips/LeftHip/LeftKnee``, ASF ``lfemur/ltibia``,
+   Mixamo ``mixamorig:LeftUpLeg``, ...), case-insensitively; a TOML file can override it
+   (``[joints] l_hip = "MyThigh"``). Our joints without a match (e.g. the toes of a Daz figure)
+   keep their regularised angles.
+2. **Body.** Our Skeleton is built for the BVH figure: height from its head-to-ankle span,
+   limb segments scaled to the BVH's own lengths (``Skeleton.from_height(segment_scale=...)``).
+3. **Rest alignment.** At the BVH's zero pose each matched bone points along the BVH's rest
+   direction; the constant rotation ``D_j`` taking our T-pose bone onto it (smallest rotation
+   of the bone direction, after the figure's facing) relates the frames for all time:
+   ``R_world_ourbone(t) = R_world_bvhbone(t) @ D_j``.
+4. **Fit.** Per frame, damped Gauss-Newton on the root pose and the 47 joint angles matches
+   those bone orientations and the matched joint positions, warm-started from the previous
+   frame, with our analytic FK Jacobians.
+5. **Floor.** The floor plane is fitted to the lowest sole points while the feet are down and
+   the motion is levelled and shifted so that it is z = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from fgposer.body import Skeleton, forward_kinematics
+from fgposer.body.anthropometry import ASSUMED, RATIOS
+from fgposer.config import load_toml
+from fgposer.geometry import exp_so3, hat, log_so3
+from fgposer.io.bvh import BvhMotion
+from fgposer.sim.motion import Motion
+
+# our joint -> BVH names, most specific first. Resolved in this order; a BVH joint is used
+# once, so "LeftShoulder" is the upper arm only where no "LeftArm" claimed the role.
+_SIDE_NAMES: dict[str, tuple[str, ...]] = {
+    "hip": ("{s}Thigh", "{S}UpLeg", "{S}Hip", "{s}femur", "{S}Thigh", "{S}_Thigh",
+            "{S}UpperLeg", "{s}_hip", "thigh_{s}"),
+    "knee": ("{s}Shin", "{S}Leg", "{S}Knee", "{s}tibia", "{S}Shin", "{S}LowerLeg",
+             "{s}_knee", "calf_{s}"),
+    "ankle": ("{s}Foot", "{S}Foot", "{S}Ankle", "{s}foot", "{s}_ankle", "foot_{s}"),
+    "toe": ("{S}ToeBase", "{S}Toe", "{s}toes", "{S}Toes", "{s}Toe", "{s}_toe", "toe_{s}"),
+    "shoulder": ("{s}Shldr", "{S}Arm", "{S}UpperArm", "{s}humerus", "{S}UpArm",
+                 "{S}Shoulder", "{s}_shoulder", "upperarm_{s}"),
+    "elbow": ("{s}ForeArm", "{S}ForeArm", "{S}Elbow", "{s}radius", "{S}LowerArm",
+              "{s}_elbow", "lowerarm_{s}"),
+    "wrist": ("{s}Hand", "{S}Hand", "{S}Wrist", "{s}hand", "{s}wrist", "{s}_wrist", "hand_{s}"),
+    "clavicle": ("{s}Collar", "{S}Collar", "{S}Shoulder", "{s}clavicle", "{S}Clavicle",
+                 "clavicle_{s}"),
+}
+_MIDLINE_NAMES: dict[str, tuple[str, ...]] = {
+    "pelvis": ("hip", "Hips", "pelvis", "Pelvis", "root", "Root", "Hip"),
+    "spine1": ("abdomen", "LowerBack", "lowerback", "Spine", "spine", "spine_01", "Abdomen"),
+    "spine2": ("Chest", "Spine1", "spine_02", "thorax", "Spine2"),
+    "spine3": ("chest", "Chest2", "Spine1", "Spine2", "upperback", "spine_03", "Spine3"),
+    "neck": ("neck", "lowerneck", "Neck", "neck_01"),
+    "head": ("head", "Head"),
+}
+_ORDER = ("pelvis", "spine1", "spine3", "spine2", "neck", "head",
+          *(f"{s}_{j}" for j in ("hip", "knee", "ankle", "toe", "shoulder", "elbow", "wrist",
+                                 "clavicle") for s in ("l", "r")))
+_SIDES = {"l": ("l", "Left", "L"), "r": ("r", "Right", "R")}
+# joints that every family places at the joint centre (spine joints differ between families)
+POSITION_JOINTS = ("hip", "knee", "ankle", "shoulder", "elbow", "wrist", "head")
+
+
+def _candidates(joint: str) -> list[str]:
+    if joint in _MIDLINE_NAMES:
+        return list(_MIDLINE_NAMES[joint])
+    side, base = joint.split("_", 1)
+    out = []
+    for pattern in _SIDE_NAMES[base]:
+        for s, S in ((_SIDES[side][0], _SIDES[side][1]), (_SIDES[side][0], _SIDES[side][2])):
+            out.append(pattern.format(s=s, S=S))
+    out += [f"mixamorig:{_SIDES[side][1]}{n}" for n in
+            {"hip": ["UpLeg"], "knee": ["Leg"], "ankle": ["Foot"], "toe": ["ToeBase"],
+             "shoulder": ["Arm"], "elbow": ["ForeArm"], "wrist": ["Hand"],
+             "clavicle": ["Shoulder"]}[base]]
+    return out
+
+
+def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None) -> dict[str, str]:
+    """Our joint name -> BVH joint name, for every joint that has a match."""
+    overrides = overrides or {}
+    present = {name.lower(): name for name in bvh.joint_names}
+    used, mapping = set(), {}
+    for joint, name in overrides.items():
+        if joint not in Skeleton.from_height(1.75).joint_names:
+            raise ValueError(f"joint mapping: {joint!r} is not one of our joints")
+        if name not in bvh.joint_names:
+            raise ValueError(f"joint mapping: {joint} = {name!r}: no such joint in "
+                             f"{bvh.source}")
+        mapping[joint] = name
+        used.add(name)
+    for joint in _ORDER:
+        if joint in mapping:
+            continue
+        for candidate in _candidates(joint):
+            name = present.get(candidate.lower())
+            if name is not None and name not in used:
+                mapping[joint] = name
+                used.add(name)
+                break
+    missing = [j for j in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle",
+                           "r_ankle") if j not in mapping]
+    if missing:
+        raise ValueError(f"{bvh.source}: found no BVH joint for {missing}; give a mapping "
+                         f"file ([joints] {missing[0]} = \"TheirName\")")
+    return mapping
+
+
+def load_mapping(path: str | Path) -> dict[str, str]:
+    """Read a mapping override: TOML ``[joints]`` table of our name = BVH name."""
+    doc = load_toml(path)
+    joints = doc.get("joints")
+    if not isinstance(joints, dict) or not all(isinstance(v, str) for v in joints.values()):
+        raise ValueError(f"{path}: expected a [joints] table of our_joint = \"BvhJoint\"")
+    return dict(joints)
+
+
+# --------------------------------------------------------------------------- the body
+
+
+def _child_of(skel: Skeleton, joint: int) -> int | None:
+    """The child joint that gives a bone its direction (spine for the pelvis: none)."""
+    name = skel.joint_names[joint]
+    table = {"spine1": "spine2", "spine2": "spine3", "spine3": "neck", "neck": "head",
+             "l_clavicle": "l_shoulder", "r_clavicle": "r_shoulder"}
+    for side in ("l", "r"):
+        table.update({f"{side}_hip": f"{side}_knee", f"{side}_knee": f"{side}_ankle",
+                      f"{side}_ankle": f"{side}_toe", f"{side}_shoulder": f"{side}_elbow",
+                      f"{side}_elbow": f"{side}_wrist"})
+    return skel.joint_names.index(table[name]) if name in table else None
+
+
+def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str]) -> Skeleton:
+    """Our Skeleton sized to the BVH figure (height and limb lengths)."""
+    rest = bvh.rest_positions()
+    pos = {ours: rest[bvh.index(theirs)] for ours, theirs in mapping.items()}
+    ankle_z = 0.5 * (pos["l_ankle"][2] + pos["r_ankle"][2])
+    if "head" in pos:
+        span = pos["head"][2] - ankle_z
+        ours = (RATIOS["hip_height"] + RATIOS["lower_trunk"] + RATIOS["middle_trunk"]
+                + RATIOS["upper_trunk"] + ASSUMED["neck_length"] - RATIOS["ankle_height"])
+    else:  # legs only: hip height
+        span = 0.5 * (pos["l_hip"][2] + pos["r_hip"][2]) - ankle_z
+        ours = RATIOS["hip_height"] - RATIOS["ankle_height"]
+    height = float(np.clip(span / ours, 0.5, 2.5))
+    base = Skeleton.from_height(height)
+    offsets = base.offsets.copy()
+    # hip and shoulder widths: the lateral offsets of the hips and of the clavicles' ends
+    if "l_hip" in pos and "r_hip" in pos:
+        half = 0.5 * np.linalg.norm(pos["l_hip"] - pos["r_hip"])
+        for side, sign in (("l", 1.0), ("r", -1.0)):
+            offsets[base.joint_index(f"{side}_hip"), 1] = sign * half
+    if "l_shoulder" in pos and "r_shoulder" in pos:
+        half = 0.5 * np.linalg.norm(pos["l_shoulder"] - pos["r_shoulder"])
+        for side, sign in (("l", 1.0), ("r", -1.0)):
+            sc = offsets[base.joint_index(f"{side}_clavicle"), 1]
+            offsets[base.joint_index(f"{side}_shoulder"), 1] = sign * max(half - abs(sc), 0.02)
+    scale = {}
+    for side in ("l", "r"):
+        for parent, child in (("hip", "knee"), ("knee", "ankle"), ("shoulder", "elbow"),
+                              ("elbow", "wrist")):
+            a, b = f"{side}_{parent}", f"{side}_{child}"
+            if a in pos and b in pos:
+                theirs = np.linalg.norm(pos[b] - pos[a])
+                mine = np.linalg.norm(base.offsets[base.joint_index(b)])
+                scale[a] = float(np.clip(theirs / mine, 0.7, 1.4))
+    scaled = Skeleton.from_height(height, segment_scale=scale)
+    widths = [base.joint_index(f"{s}_{j}") for s in ("l", "r") for j in ("hip", "shoulder")]
+    new_offsets = scaled.offsets.copy()
+    new_offsets[widths] = offsets[widths]
+    return replace(scaled, offsets=new_offsets)
+
+
+def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation (3, 3) taking unit vector a onto unit vector b by the shortest arc."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        other = np.eye(3)[np.argmin(np.abs(a))]
+        axis = np.cross(a, other)
+        return exp_so3(np.pi * axis / np.linalg.norm(axis))
+    return exp_so3(axis / s * np.arctan2(s, c))
+
+
+def rest_alignment(skel: Skeleton, bvh: BvhMotion, mapping: dict[str, str]) -> dict[int, np.ndarray]:
+    """Our joint index -> D_j (3, 3): our bone's world orientation in the BVH's zero pose."""
+    rest = bvh.rest_positions()
+    ours_rest = forward_kinematics(skel, np.eye(4), skel.zero_pose()).p_world_joint
+    pos = {o: rest[bvh.index(t)] for o, t in mapping.items()}
+    # facing: the rotation about z taking our left (+y) onto the BVH's right-to-left hips
+    left = pos["l_hip"] - pos["r_hip"]
+    yaw = np.arctan2(left[1], left[0]) - np.pi / 2
+    Y = exp_so3(np.array([0.0, 0.0, yaw]))
+    D = {}
+    for ours in mapping:
+        j = skel.joint_index(ours)
+        child = _child_of(skel, j)
+        if child is None or skel.joint_names[child] not in pos:
+            D[j] = Y
+            continue
+        mine = Y @ (ours_rest[child] - ours_rest[j])
+        theirs = pos[skel.joint_names[child]] - pos[ours]
+        if np.linalg.norm(theirs) < 1e-3:  # the BVH puts both joints at one place
+            D[j] = Y
+            continue
+        D[j] = _smallest_rotation(mine, theirs) @ Y
+    return D
+
+
+# --------------------------------------------------------------------------- the fit
+
+
+@dataclass(frozen=True)
+class RetargetReport:
+    """How well the retargeted motion follows the BVH (per clip)."""
+
+    name: str
+    frames: int
+    height_m: float
+    joint_error_cm_mean: float  # limb joints and head, ours vs the BVH's, after the fit
+    joint_error_cm_p95: float
+    orientation_error_deg_mean: float  # matched bone orientations
+    floor_tilt_deg: float  # the BVH floor's tilt that was levelled out
+    contact_sole_height_cm_p95: float  # |lowest sole point| while a foot is down
+    mapped_joints: int
+
+
+def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iterations,
+               w_rot=1.0 / 0.05, w_pos=1.0 / 0.02, w_prior=0.3):
+    """Damped Gauss-Newton: bone orientations and joint positions, near ``prior_q``."""
+    D = skel.n_dof
+    for _ in range(iterations):
+        pose = forward_kinematics(skel, T, q)
+        R, th_root, th_q = pose.rotation_jacobians(bones)
+        e_rot = log_so3(np.swapaxes(R_target, -1, -2) @ R)  # (B, 3)
+        p, p_root, p_q = pose.joint_jacobians()
+        e_pos = p[joints] - p_target
+        # Log's Jacobian ~ identity near the solution (J_r^-1 ~ I): fine for the fit
+        J = np.concatenate([
+            w_rot * np.concatenate([th_root, th_q], axis=2).reshape(-1, 6 + D),
+            w_pos * np.concatenate([p_root[joints], p_q[joints]], axis=2).reshape(-1, 6 + D),
+            np.concatenate([np.zeros((D, 6)), w_prior * np.eye(D)], axis=1),
+        ])
+        r = np.concatenate([w_rot * e_rot.ravel(), w_pos * e_pos.ravel(),
+                            w_prior * (q - prior_q)])
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        T = T.copy()
+        T[:3, 3] += T[:3, :3] @ step[3:6]
+        T[:3, :3] = T[:3, :3] @ exp_so3(step[:3])
+        q = q + step[6:]
+        if np.abs(step).max() < 1e-6:
+            break
+    return T, q
+
+
+def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: float = 60.0,
+             iterations: int = 6) -> tuple[Motion, RetargetReport]:
+    """A Motion of our Skeleton that follows the BVH motion, resampled to ``rate_hz``.
+
+    ``mapping`` overrides the automatic name matching (our joint -> BVH joint). Returns the
+    motion and a report of how closely it follows the BVH.
+    """
+    names = joint_mapping(bvh, mapping)
+    if abs(bvh.rate_hz - rate_hz) > 1e-6:
+        bvh = bvh.resample(rate_hz)
+    skel = fit_skeleton(bvh, names)
+    D = rest_alignment(skel, bvh, names)
+    R_bvh, p_bvh = bvh.forward()
+    ours = list(names)
+    bones = np.array([skel.joint_index(o) for o in ours])
+    cols = np.array([bvh.index(names[o]) for o in ours])
+    R_target = R_bvh[:, cols] @ np.stack([D[j] for j in bones])  # (F, B, 3, 3)
+    # positions only where both skeletons put the joint at the same anatomical place
+    placed = [k for k, o in enumerate(ours) if o.split("_", 1)[-1] in POSITION_JOINTS]
+    joints = bones[placed]
+    p_target = p_bvh[:, cols[placed]]  # (F, P, 3)
+    F = bvh.n_frames
+    T_all = np.tile(np.eye(4), (F, 1, 1))
+    q_all = np.zeros((F, skel.n_dof))
+    T = np.eye(4)
+    T[:3, :3] = R_target[0, 0]
+    T[:3, 3] = p_target[0, 0]
+    q = skel.zero_pose()
+    for f in range(F):
+        first = f == 0
+        T, q = _fit_frame(skel, T, q, R_target[f], bones, p_target[f], joints,
+                          prior_q=q if not first else skel.zero_pose(),
+                          iterations=4 * iterations if first else iterations)
+        T_all[f], q_all[f] = T, q
+    motion = Motion(skel, np.arange(F) / rate_hz, T_all, q_all, name=bvh.name,
+                    meta={"source": str(bvh.source), "retargeted_joints": len(ours)})
+    motion, tilt_deg, sole_p95 = level_on_floor(motion)
+    # report against the BVH, in the levelled frame
+    pose = motion.pose
+    err = np.linalg.norm(pose.p_world_joint[:, joints] - _apply(motion.meta, p_target), axis=-1)
+    R_lev = _apply_rot(motion.meta, R_target)
+    rot = np.linalg.norm(log_so3(np.swapaxes(R_lev, -1, -2) @ pose.R_world_joint[:, bones]),
+                         axis=-1)
+    report = RetargetReport(
+        name=bvh.name, frames=F, height_m=skel.height_m,
+        joint_error_cm_mean=float(100 * err.mean()),
+        joint_error_cm_p95=float(100 * np.percentile(err, 95)),
+        orientation_error_deg_mean=float(np.rad2deg(rot.mean())),
+        floor_tilt_deg=tilt_deg, contact_sole_height_cm_p95=sole_p95,
+        mapped_joints=len(ours))
+    return motion, report
+
+
+# --------------------------------------------------------------------------- the floor
+
+
+def _apply(meta: dict, p: np.ndarray) -> np.ndarray:
+    R = exp_so3(np.array([meta["level_rx"], meta["level_ry"], 0.0]))
+    return p @ R.T + np.array([0.0, 0.0, meta["level_dz"]])
+
+
+def _apply_rot(meta: dict, R_world: np.ndarray) -> np.ndarray:
+    R = exp_so3(np.array([meta["level_rx"], meta["level_ry"], 0.0]))
+    return R @ R_world
+
+
+def level_on_floor(motion: Motion, contact_quantile: float = 0.3
+                   ) -> tuple[Motion, float, float]:
+    """Fit the floor to the lowest sole points of the feet while they are down, rotate it
+    level and move it to z = 0.
+
+    A foot counts as down in the frames where its lowest sole point is in the lowest
+    ``contact_quantile`` of its heights and it moves slowly. Returns the levelled motion, the
+    tilt removed (deg) and the 95th percentile of |lowest sole height| (cm) while down.
+    """
+    lows, speeds = [], []
+    for side in ("l", "r"):
+        sole = motion.sole_points_world(side)
+        k = np.argmin(sole[..., 2], axis=1)
+        low = sole[np.arange(motion.n_frames), k]
+        lows.append(low)
+        v = np.gradient(low, axis=0) * motion.rate_hz
+        speeds.append(np.linalg.norm(v[:, :2], axis=1))
+    points = []
+    for low, speed in zip(lows, speeds, strict=True):
+        down = (low[:, 2] <= np.quantile(low[:, 2], contact_quantile)) & (speed < 0.2)
+        points.append(low[down])
+    pts = np.concatenate(points)
+    if len(pts) < 10:  # no usable contacts (a flight-only clip): only shift
+        pts = np.concatenate(lows)
+        pts = pts[pts[:, 2] <= np.quantile(pts[:, 2], 0.05)]
+    # plane z = a x + b y + c by least squares on the contact points
+    A = np.c_[pts[:, 0], pts[:, 1], np.ones(len(pts))]
+    a, b, c = np.linalg.lstsq(A, pts[:, 2], rcond=None)[0]
+    normal = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
+    R = _smallest_rotation(normal, np.array([0.0, 0.0, 1.0]))
+    rx, ry, _ = log_so3(R)
+    R = exp_so3(np.array([rx, ry, 0.0]))
+    level = np.concatenate(lows) @ R.T
+    shifted_pts = pts @ R.T
+    dz = -float(np.median(shifted_pts[:, 2]))
+    T = motion.T_world_pelvis.copy()
+    T[:, :3, :3] = R @ T[:, :3, :3]
+    T[:, :3, 3] = T[:, :3, 3] @ R.T + [0.0, 0.0, dz]
+    meta = dict(motion.meta, level_rx=float(rx), level_ry=float(ry), level_dz=dz)
+    out = Motion(motion.skeleton, motion.t_s, T, motion.q, motion.name, motion.events, meta)
+    down_heights = shifted_pts[:, 2] + dz
+    del level
+    tilt = float(np.rad2deg(np.arccos(np.clip(normal[2], -1, 1))))
+    return out, tilt, float(100 * np.percentile(np.abs(down_heights), 95))

@@ -83,6 +83,81 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_motion(args: argparse.Namespace):
+    from fgposer.io.bvh import read_bvh
+    from fgposer.sim.motion import prepend_tpose
+    from fgposer.sim.retarget import load_mapping, retarget
+    from fgposer.sim.walk import WalkParams, make_walk
+
+    if args.motion == "walk":
+        params = WalkParams(height_m=args.height, speed_m_s=args.speed, path=args.path,
+                            duration_s=args.duration)
+        return make_walk(params), None
+    bvh = read_bvh(args.motion, drop_lead_in=True)
+    mapping = load_mapping(args.mapping) if args.mapping else None
+    motion, report = retarget(bvh, mapping)
+    return prepend_tpose(motion), report
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from fgposer.imu import load_sensor_layout
+    from fgposer.sim.cameras import cameras_for_motion, load_camera_rig
+    from fgposer.sim.noise import load_noise_profile
+    from fgposer.sim.simulate import save_simulation, simulate
+
+    sensors = load_sensor_layout(args.sensors)
+    noise = load_noise_profile(args.noise)
+    motion, report = _load_motion(args)
+    if args.cameras.isdigit():
+        cameras = cameras_for_motion(motion, int(args.cameras))
+    else:
+        cameras = load_camera_rig(args.cameras)
+    sim = simulate(motion, sensors, cameras, noise, args.seed, keypoint_layout=args.layout)
+    out = save_simulation(sim, args.output, overwrite=args.overwrite)
+    print(f"wrote {out}: {motion.name}, {motion.duration_s:.1f} s, {len(sensors)} IMUs "
+          f"({sensors.name}), {len(cameras)} camera(s), noise {noise.name}, seed {args.seed}")
+    if report is not None:
+        print(f"  retargeted {report.mapped_joints} joints: joint error "
+              f"{report.joint_error_cm_mean:.1f} cm mean, {report.joint_error_cm_p95:.1f} cm "
+              f"p95; feet on the floor within {report.contact_sole_height_cm_p95:.1f} cm (p95)")
+    return 0
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from fgposer.sim.simulate import summarize
+
+    summary = summarize(args.directory)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(f"{summary['name']}: {summary['duration_s']:.2f} s, subject "
+          f"{summary['subject_height_m']:.2f} m, ground truth: "
+          f"{'yes' if summary['ground_truth'] else 'no'}"
+          f"{', simulated' if summary['simulated'] else ''}")
+    print(f"IMUs ({len(summary['imus'])}):")
+    for name, imu in summary["imus"].items():
+        print(f"  {name:14s} on {imu['segment']:12s} {imu['samples']:6d} samples "
+              f"at {imu['rate_hz']:.1f} Hz")
+    print(f"cameras ({len(summary['cameras'])}):")
+    for name, cam in summary["cameras"].items():
+        line = (f"  {name:8s} {cam['size_px'][0]}x{cam['size_px'][1]} px, fx {cam['fx_px']:.0f}"
+                f" px, at {cam['position_m']} m")
+        if "layout" in cam:
+            line += (f"\n           {cam['layout']}: {cam['frames']} frames at "
+                     f"{cam['rate_hz']:.1f} Hz, detection rate {100 * cam['detection_rate']:.1f}%"
+                     f", no person in {100 * cam['frames_without_person']:.1f}% of frames, "
+                     f"mean conf {cam['mean_conf_detected']:.2f}")
+        if "outlier_rate" in cam:
+            line += (f"\n           outliers {100 * cam['outlier_rate']:.1f}% of detections, "
+                     f"left/right swaps {100 * cam['swap_rate']:.1f}% of frames, "
+                     f"self-occluded {100 * cam['occluded_rate']:.1f}%")
+        print(line)
+    meta = {k: v for k, v in summary["meta"].items() if not k.startswith("motion_")}
+    if meta:
+        print("meta: " + ", ".join(f"{k}={v}" for k, v in meta.items()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fgposer",
@@ -95,6 +170,35 @@ def build_parser() -> argparse.ArgumentParser:
                       help="subject height in metres for the body model (default 1.75)")
     info.add_argument("--json", action="store_true", help="print machine-readable JSON")
     info.set_defaults(func=_cmd_info)
+
+    sim = sub.add_parser("simulate", help="simulate IMUs and keypoints of a motion")
+    sim.add_argument("--motion", default="walk", metavar="walk|PATH.bvh",
+                     help="the procedural walk (default) or a BVH file to retarget")
+    sim.add_argument("--sensors", default="totalcapture13", metavar="NAME|PATH",
+                     help="sensor layout: totalcapture13 (default), sparse6, or a TOML file")
+    sim.add_argument("--cameras", default="1", metavar="N|PATH",
+                     help="number of cameras placed around the motion, or a camera rig TOML")
+    sim.add_argument("--noise", default="realistic", metavar="NAME|PATH",
+                     help="noise profile: clean, realistic (default), harsh, or a TOML file")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--layout", default="coco17",
+                     help="keypoint layout: coco17 (default), body25, body25b, blazepose33")
+    sim.add_argument("--path", default="circle", choices=("straight", "circle", "figure8"),
+                     help="walk path (default circle)")
+    sim.add_argument("--duration", type=float, default=20.0, metavar="S",
+                     help="walk duration in s (default 20)")
+    sim.add_argument("--speed", type=float, default=1.2, metavar="M/S")
+    sim.add_argument("--height", type=float, default=1.75, metavar="M",
+                     help="subject height for the walk (a BVH sets its own)")
+    sim.add_argument("--mapping", metavar="PATH", help="BVH joint-name mapping TOML")
+    sim.add_argument("-o", "--output", required=True, metavar="DIR")
+    sim.add_argument("--overwrite", action="store_true")
+    sim.set_defaults(func=_cmd_simulate)
+
+    inspect = sub.add_parser("inspect", help="summarise a recording directory")
+    inspect.add_argument("directory", metavar="DIR")
+    inspect.add_argument("--json", action="store_true")
+    inspect.set_defaults(func=_cmd_inspect)
     return parser
 
 
@@ -102,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as err:  # bad input: one clear line, no traceback
+    except (ValueError, FileExistsError, FileNotFoundError) as err:  # bad input, one line
         print(f"fgposer {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -99,7 +99,7 @@ def binomial_ok(hits: np.ndarray, p: float) -> bool:
 
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
 def test_clean_keypoints_are_the_exact_projection(skel, walk, layout):
-    camera = Camera.look_at("cam", 1280, 720, 900.0, (4.0, 1.0, 1.3), (0.0, 0.0, 0.9),
+    camera = Camera.look_at("cam", 1280, 720, 1300.0, (3.5, 0.5, 1.3), (0.0, 0.0, 0.9),
                             dist=(-0.2, 0.05, 1e-3, -1e-3, 0.0))
     track, truth = simulate_keypoints(walk, camera, layout, noise_profile("clean"),
                                       np.random.default_rng(0))
@@ -127,8 +127,9 @@ def test_keypoints_behind_the_camera_are_not_detected(skel, walk):
     behind = p_cam[..., 2] + camera.t_cam_world[2] <= 0
     assert behind.mean() > 0.3
     assert not truth.in_view[behind].any()
-    assert np.all(track.conf[~truth.in_view] == 0)
-    assert np.all(np.isnan(track.uv_px[~truth.in_view]))
+    hidden = ~truth.by_column(truth.in_view)  # columns whose body point is out of view
+    assert np.all(track.conf[hidden] == 0)
+    assert np.all(np.isnan(track.uv_px[hidden]))
 
 
 # ------------------------------------------------------------------ noise statistics
@@ -180,11 +181,9 @@ def test_event_rates_follow_the_profile(walk, camera, profile):
     # what the track shows for each event
     assert np.all(track.conf[truth.no_detection] == 0)
     assert np.all(np.isnan(track.uv_px[truth.no_detection]))
-    perm = truth.swap_perm
-    shown = ~truth.swapped[:, None] & truth.missed
-    assert np.all(track.conf[shown] == 0) and np.all(np.isnan(track.uv_px[shown]))
-    missed_in_swapped = truth.missed[truth.swapped][:, perm]
-    assert np.all(track.conf[truth.swapped][missed_in_swapped] == 0)
+    missed = truth.by_column(truth.missed)
+    assert np.all(track.conf[missed] == 0) and np.all(np.isnan(track.uv_px[missed]))
+    assert np.all(track.conf[truth.by_column(truth.detected)] >= CONF_MIN)
 
 
 def test_a_swap_exchanges_every_left_right_pair(walk, camera):
@@ -242,8 +241,9 @@ def test_t_pose_occlusion_from_the_front_side_and_back(skel):
                                          "ankle")}
     assert right_side <= from_left
     assert not {"nose", "left_eye", "left_ear", "left_hip", "left_knee"} & from_left
-    assert "right_heel" in occluded_names(motion, (0.0, 4.5, 1.2), "body25b")
-    assert "left_heel" in occluded_names(motion, (4.5, 0.0, 1.4), "body25b")  # foot in front
+    assert "RHeel" in occluded_names(motion, (0.0, 4.5, 0.5), "body25b")  # low camera
+    assert "LHeel" in occluded_names(motion, (4.5, 0.0, 1.4), "body25b")  # behind the foot
+    assert "LHeel" not in occluded_names(motion, (-4.5, 0.0, 1.4), "body25b")
 
 
 def test_occlusion_model_skips_the_flesh_a_keypoint_sits_in(skel):
@@ -274,12 +274,12 @@ def test_segment_distance_matches_dense_sampling():
     p1[40:50], q1[40:50] = p0[40:50], q0[40:50]  # point vs point
     q1[50:70] = q0[50:70] + 2.0 * (p1[50:70] - p0[50:70])  # parallel segments
     got = segment_distance(p0, p1, q0, q1)
-    s = np.linspace(0.0, 1.0, 801)
-    a = p0[:, None] + s[None, :, None] * (p1 - p0)[:, None]  # (N, S, 3)
-    b = q0[:, None] + s[None, :, None] * (q1 - q0)[:, None]
-    dense = np.linalg.norm(a[:, :, None] - b[:, None, :], axis=-1).min(axis=(1, 2))
-    assert np.all(got <= dense + 1e-12)
-    np.testing.assert_allclose(got, dense, atol=2e-2)
+    s = np.linspace(0.0, 1.0, 401)[:, None]
+    for i in range(len(got)):
+        a = p0[i] + s * (p1[i] - p0[i])  # (S, 3)
+        b = q0[i] + s * (q1[i] - q0[i])
+        dense = np.linalg.norm(a[:, None] - b[None, :], axis=-1).min()
+        assert dense - 1e-2 <= got[i] <= dense + 1e-12
 
 
 # ------------------------------------------------------------------ timing, rate, determinism

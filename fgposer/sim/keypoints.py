@@ -23,6 +23,8 @@ Detector errors (``KeypointNoise``, configs/noise/*.toml), per frame f and keypo
 - misses (miss_rate per in-view keypoint) and frames without a detection
   (no_detection_rate): conf 0, NaN pixels.
 
+Noisy pixels are not clipped to the image (a detector near the border can report either).
+
 Self-occlusion: the body is a set of capsules rigid on their bones (``_CAPSULES`` below,
 radii for a 1.75 m subject, scaled with height). Keypoint k is occluded when the line segment
 from the camera centre to it passes closer to a capsule's axis than the capsule's radius.
@@ -133,7 +135,7 @@ def body_capsules(skeleton: Skeleton) -> Capsules:
     mirror = np.array([1.0, -1.0, 1.0])
     bones, starts, ends, radii = [], [], [], []
 
-    def end(bone: int, spec: object, side_mirror: bool) -> np.ndarray:
+    def end(spec: object, side_mirror: bool) -> np.ndarray:
         if spec == "origin":
             return np.zeros(3)
         if isinstance(spec, str):
@@ -152,8 +154,8 @@ def body_capsules(skeleton: Skeleton) -> Capsules:
         for name, a, b, mirrored in sides:
             j = skeleton.joint_index(name)
             bones.append(j)
-            starts.append(end(j, a, mirrored))
-            ends.append(end(j, b, mirrored))
+            starts.append(end(a, mirrored))
+            ends.append(end(b, mirrored))
             radii.append(radius * H)
     return Capsules(np.array(bones), np.array(starts), np.array(ends), np.array(radii))
 
@@ -175,8 +177,9 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray,
     denom = a * e - b * b
     # s on segment p for the lines' closest points (0 for parallel lines), then t, then the
     # clamping passes of the algorithm
-    s = np.where(denom > tiny * a * e, np.clip((b * f - c * e) / np.where(
-        denom > tiny * a * e, denom, 1.0), 0.0, 1.0), 0.0)
+    parallel = denom <= tiny * a * e
+    s = np.where(parallel, 0.0,
+                 np.clip((b * f - c * e) / np.where(parallel, 1.0, denom), 0.0, 1.0))
     t = (b * s + f) / safe_e
     s = np.where(t < 0.0, np.clip(-c / safe_a, 0.0, 1.0),
                  np.where(t > 1.0, np.clip((b - c) / safe_a, 0.0, 1.0), s))
@@ -279,7 +282,7 @@ class KeypointSimTruth:
         occluded: (F, K) bool, self-occluded (geometric, also computed out of view).
         person_size_px: (F,) s_f, sqrt of the in-view keypoints' box area, px.
         sigma_px: (F, K) per-axis pixel noise standard deviation used, px.
-        outlier: (F, K) bool, detection replaced by a jump.
+        outlier: (F, K) bool, a jump was added to the detection.
         missed: (F, K) bool, in view but not detected (not set in no-detection frames).
         swapped: (F,) bool, left and right exchanged.
         no_detection: (F,) bool, no person detected.
@@ -298,6 +301,13 @@ class KeypointSimTruth:
     swapped: np.ndarray
     no_detection: np.ndarray
     swap_perm: np.ndarray
+
+    def by_column(self, values: np.ndarray) -> np.ndarray:
+        """Per-body-point values (F, K, ...) rearranged to the track's columns: in swapped
+        frames column k shows body point swap_perm[k] (e.g. ``by_column(in_view)``)."""
+        values = np.array(values)
+        values[self.swapped] = values[self.swapped][:, self.swap_perm]
+        return values
 
     @property
     def detected(self) -> np.ndarray:

@@ -78,3 +78,41 @@ class Motion:
         events = {k: v for k, v in self.events.items() if t[0] <= v <= t[-1]}
         return Motion(self.skeleton, t, self.T_world_pelvis[start:stop], self.q[start:stop],
                       self.name, events, dict(self.meta))
+
+
+def prepend_tpose(motion: Motion, hold_s: float = 2.0, blend_s: float = 1.0) -> Motion:
+    """The motion with a T-pose hold in front (for IMU calibration), blended into its first
+    frame over ``blend_s``: the subject stands in the T-pose with soles on the floor at the
+    first frame's position and heading, then moves into the clip's first pose.
+
+    The blend interpolates joint angles (C2 smootherstep) and the root (position linearly,
+    rotation by the same weight along the geodesic), so feet may slide during the blend;
+    the hold itself is exact. Events shift with the clip; "tpose_end" is added.
+    """
+    from fgposer.geometry import exp_so3, log_so3
+
+    rate = motion.rate_hz
+    n_hold, n_blend = int(round(hold_s * rate)), int(round(blend_s * rate))
+    skel = motion.skeleton
+    T0 = motion.T_world_pelvis[0]
+    heading = np.arctan2(T0[1, 0], T0[0, 0])  # the pelvis x axis, projected on the floor
+    T_stand = np.eye(4)
+    T_stand[:3, :3] = exp_so3(np.array([0.0, 0.0, heading]))
+    T_stand[:3, 3] = [T0[0, 3], T0[1, 3], skel.standing_root_height()]
+    x = (np.arange(1, n_blend + 1) / (n_blend + 1))
+    w = x * x * x * (x * (6.0 * x - 15.0) + 10.0)
+    q_blend = w[:, None] * motion.q[0]
+    R_delta = log_so3(T_stand[:3, :3].T @ T0[:3, :3])
+    T_blend = np.tile(np.eye(4), (n_blend, 1, 1))
+    T_blend[:, :3, :3] = T_stand[:3, :3] @ exp_so3(w[:, None] * R_delta)
+    T_blend[:, :3, 3] = (1 - w)[:, None] * T_stand[:3, 3] + w[:, None] * T0[:3, 3]
+    n_pre = n_hold + n_blend
+    T = np.concatenate([np.tile(T_stand, (n_hold, 1, 1)), T_blend, motion.T_world_pelvis])
+    q = np.concatenate([np.zeros((n_hold, skel.n_dof)), q_blend, motion.q])
+    t = motion.t_s[0] + (np.arange(len(q)) - n_pre) / rate
+    t = t - t[0]
+    shift = n_pre / rate - motion.t_s[0]
+    events = {k: v + shift for k, v in motion.events.items()}
+    events["tpose_end"] = n_hold / rate
+    return Motion(skel, t, T, q, motion.name, events,
+                  dict(motion.meta, tpose_prefix_s=n_pre / rate))

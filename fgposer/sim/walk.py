@@ -100,7 +100,7 @@ class WalkParams:
     height_m: float = 1.75
     speed_m_s: float = 1.2
     step_length_m: float | None = None
-    path: str = "straight"
+    path: str = "circle"
     radius_m: float = 2.0
     duration_s: float = 20.0
     rate_hz: float = 60.0
@@ -323,7 +323,7 @@ def _lock_feet(skel: Skeleton, T: np.ndarray, q: np.ndarray, rate_hz: float,
 def _steady_walk(skel: Skeleton, amp: float, clearance_rad: float):
     """Four strides of steady straight walking at one stride per second: (phase (F,), root
     poses (F, 4, 4), joint angles (F, D)). Used to tune amplitudes, not as output."""
-    probe = WalkParams(height_m=skel.height_m, tpose_s=1.0, duration_s=5.0)
+    probe = WalkParams(height_m=skel.height_m, tpose_s=1.0, duration_s=5.0, path="straight")
     t = np.arange(0.0, 4.0, 1.0 / 60.0)
     start = probe.tpose_s + 2.4 + 2.0  # past the stamp and the gait's ramp-up
     q, R, _, _ = _joint_angles(skel, t + start, probe, amp, 1.0, clearance_rad)

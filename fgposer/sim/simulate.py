@@ -74,8 +74,8 @@ def save_simulation(sim: Simulation, directory: str | Path, overwrite: bool = Fa
         arrays[f"imu/{sensor}/acc_bias_m_s2"] = sim.imu_truth.acc_bias_m_s2[sensor]
         arrays[f"imu/{sensor}/heading_error_deg"] = sim.imu_truth.heading_error_deg[sensor]
     for camera, truth in sim.keypoint_truth.items():
-        for field in ("uv_true_px", "in_view", "occluded", "outlier", "missed", "swapped",
-                      "no_detection"):
+        for field in ("motion_frame", "uv_true_px", "in_view", "occluded", "sigma_px",
+                      "outlier", "missed", "swapped", "no_detection", "swap_perm"):
             arrays[f"keypoints/{camera}/{field}"] = getattr(truth, field)
     np.savez_compressed(root / SIM_TRUTH_FILE, **arrays)
     return root
@@ -117,11 +117,14 @@ def summarize(directory: str | Path) -> dict:
                 if detected.any() else 0.0,
             })
             if extra is not None and f"keypoints/{name}/outlier" in extra:
-                outlier = extra[f"keypoints/{name}/outlier"]
-                swapped = extra[f"keypoints/{name}/swapped"]
-                entry["outlier_rate"] = float(outlier[detected].mean()) if detected.any() else 0.0
-                entry["swap_rate"] = float(swapped.mean())
-                entry["occluded_rate"] = float(extra[f"keypoints/{name}/occluded"][detected].mean())
+                # the simulator's flags are per body point: count over detected body points
+                truth = {k.rsplit("/", 1)[1]: v for k, v in extra.items()
+                         if k.startswith(f"keypoints/{name}/")}
+                found = truth["in_view"] & ~truth["missed"] & ~truth["no_detection"][:, None]
+                n = max(int(found.sum()), 1)
+                entry["outlier_rate"] = float((truth["outlier"] & found).sum() / n)
+                entry["swap_rate"] = float(truth["swapped"].mean())
+                entry["occluded_rate"] = float((truth["occluded"] & found).sum() / n)
         cameras[name] = entry
     starts = [s.t_s[0] for s in rec.imus.values()] + [k.t_s[0] for k in rec.keypoints.values()]
     return {

@@ -144,8 +144,8 @@ def _swing_bump(phase: np.ndarray) -> np.ndarray:
 
 def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cadence_hz: float,
                   clearance_rad: float = 0.0):
-    """Joint angles (F, D), pelvis (yaw-free) rotation (F, 3, 3), the gait weight (F,) and the
-    stamp's impact time. ``clearance_rad`` adds knee flexion (and half as much dorsiflexion)
+    """Joint angles (F, D), pelvis (yaw-free) rotation (F, 3, 3), the right leg's gait phase
+    (F,) in strides (heel strike at integers) and the stamp's impact time. ``clearance_rad`` adds knee flexion (and half as much dorsiflexion)
     in swing, so that the swing foot clears the floor on our leg geometry."""
     F = len(t)
     q = np.zeros((F, skel.n_dof))
@@ -154,8 +154,13 @@ def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cade
     t_walk = p.tpose_s + 2.4
     arms = _smootherstep((t - t_arms) / 0.8)
     lift = _smootherstep((t - t_lift) / 0.25) * (1.0 - _smootherstep((t - t_lift - 0.25) / 0.15))
-    gait = _smootherstep((t - t_walk) / (1.5 / cadence_hz))  # ramp over 1.5 strides
-    phase_r = np.maximum(t - t_walk, 0.0) * cadence_hz  # strides since the start
+    # Gait initiation: from standing, lift the right foot into its mid-swing pose (0.5 s,
+    # the left leg upright beside it), then run the cycle from there with the cadence rising
+    # from zero to full over GAIT_RAMP_S: a slow first step, no sliding double support.
+    gait = _smootherstep((t - (t_walk - 0.5)) / 0.5)
+    dt = np.diff(t, prepend=t[0])
+    rate = cadence_hz * _smootherstep((t - t_walk) / GAIT_RAMP_S)
+    phase_r = GAIT_START_PHASE + np.cumsum(rate * dt)  # strides, right heel strike at 0
 
     # foot stamp: hip and knee flex, ankle slightly plantarflexed, then a fast drop
     _set(q, skel, "r_hip_flexion", lift * np.deg2rad(35))
@@ -199,7 +204,7 @@ def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cade
     R_pelvis = exp_so3(np.stack([zeros, zeros, rot], -1)) @ exp_so3(
         np.stack([zeros, tilt, zeros], -1)) @ exp_so3(np.stack([-obl, zeros, zeros], -1))
     # (a rotation about -x raises the right (-y) side)
-    return q, R_pelvis, gait, t_impact
+    return q, R_pelvis, phase_r, t_impact
 
 
 def _flatten_stance_feet(skel: Skeleton, q: np.ndarray, phases: dict[str, np.ndarray],
@@ -272,12 +277,14 @@ def _anchor_root(skel: Skeleton, R_pelvis_local: np.ndarray, q: np.ndarray,
 CONTACT_HEIGHT_M = 0.003
 RELEASE_S = 0.1
 ROOT_CUTOFF_HZ = 6.0
+GAIT_START_PHASE = 0.8  # the right leg in mid-swing, the left in mid-stance
+GAIT_RAMP_S = 1.0
 _LEG = ("hip_flexion", "hip_abduction", "hip_internal_rotation", "knee_flexion",
         "ankle_dorsiflexion", "ankle_inversion", "toe_extension")
 
 
 def _lock_feet(skel: Skeleton, T: np.ndarray, q: np.ndarray, rate_hz: float,
-               iterations: int = 4, damping: float = 1e-4) -> np.ndarray:
+               iterations: int = 10, damping: float = 1e-4) -> np.ndarray:
     """Joint angles (F, D) with the legs adjusted so that every sole point in contact stays
     where it touched down (weighted, damped Gauss-Newton on each leg's 7 DoF, staying close
     to the table's angles). The root is not changed: the lowest point already holds it."""
@@ -326,9 +333,9 @@ def _steady_walk(skel: Skeleton, amp: float, clearance_rad: float):
     probe = WalkParams(height_m=skel.height_m, tpose_s=1.0, duration_s=5.0, path="straight")
     t = np.arange(0.0, 4.0, 1.0 / 60.0)
     start = probe.tpose_s + 2.4 + 2.0  # past the stamp and the gait's ramp-up
-    q, R, _, _ = _joint_angles(skel, t + start, probe, amp, 1.0, clearance_rad)
+    q, R, phase, _ = _joint_angles(skel, t + start, probe, amp, 1.0, clearance_rad)
     T, _ = _anchor_root(skel, R, q, probe)
-    return t + 2.0, T, q
+    return phase, T, q
 
 
 def _stride_length(skel: Skeleton, amp: float, clearance_rad: float = 0.0) -> float:

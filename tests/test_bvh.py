@@ -18,7 +18,9 @@ from fgposer.io.bvh import (
 )
 
 FIXTURE = Path(__file__).parent / "data" / "bvh" / "tiny_three_joint.bvh"
-REAL_BVH = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bvh"
+from conftest import SHARED_DATA
+
+REAL_BVH = SHARED_DATA / "bvh"
 CM, CMU_UNIT = 0.01, 0.0254 / 0.45
 
 # ------------------------------------------------------------------ hand-written fixture

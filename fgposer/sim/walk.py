@@ -162,10 +162,11 @@ def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cade
     rate = cadence_hz * _smootherstep((t - t_walk) / GAIT_RAMP_S)
     phase_r = GAIT_START_PHASE + np.cumsum(rate * dt)  # strides, right heel strike at 0
 
-    # foot stamp: hip and knee flex, ankle slightly plantarflexed, then a fast drop
+    # foot stamp: hip and knee flex with the foot kept level (toes neither lead nor drag),
+    # then a fast drop onto the flat foot
     _set(q, skel, "r_hip_flexion", lift * np.deg2rad(35))
     _set(q, skel, "r_knee_flexion", lift * np.deg2rad(60))
-    _set(q, skel, "r_ankle_dorsiflexion", -lift * np.deg2rad(10))
+    _set(q, skel, "r_ankle_dorsiflexion", lift * np.deg2rad(25))
 
     for side, phase in (("r", phase_r), ("l", phase_r + 0.5)):
         for name in ("hip_flexion", "knee_flexion", "ankle_dorsiflexion", "toe_extension",
@@ -392,7 +393,9 @@ def make_walk(params: WalkParams | None = None, skeleton: Skeleton | None = None
         bump = _bisect(lambda b: _min_toe_clearance(skel, amp, b), clearance, 0.0,
                        np.deg2rad(30.0), iterations=12)
     cadence_hz = p.speed_m_s / (2.0 * step)
-    t = np.arange(0.0, p.duration_s, 1.0 / p.rate_hz)
+    # one extra second at the end keeps the root filter's edge effects out of the motion
+    n = int(round(p.duration_s * p.rate_hz))
+    t = np.arange(n + int(p.rate_hz)) / p.rate_hz
     q, R_pelvis, _, t_impact = _joint_angles(skel, t, p, amp, cadence_hz, bump)
     T, distance = _anchor_root(skel, R_pelvis, q, p)
     # The lowest point switches from heel to ball to toe with a kink in the root's velocity;
@@ -401,6 +404,8 @@ def make_walk(params: WalkParams | None = None, skeleton: Skeleton | None = None
     b, a = butter(4, ROOT_CUTOFF_HZ / (0.5 * p.rate_hz))
     T[:, :3, 3] = filtfilt(b, a, T[:, :3, 3], axis=0, padtype="even")
     q = _lock_feet(skel, T, q, p.rate_hz)
+    t, T, q = t[:n], T[:n], q[:n]
+    distance = float(np.linalg.norm(np.diff(T[:, :2, 3], axis=0), axis=1).sum())
     return Motion(
         skeleton=skel, t_s=t, T_world_pelvis=T, q=q, name=f"walk-{p.path}",
         events={"tpose_end": p.tpose_s, "stamp": t_impact},

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 
 from fgposer.geometry import euler_to_matrix, exp_so3, log_so3
 from fgposer.io.bvh import (
@@ -18,7 +19,6 @@ from fgposer.io.bvh import (
 )
 
 FIXTURE = Path(__file__).parent / "data" / "bvh" / "tiny_three_joint.bvh"
-from conftest import SHARED_DATA
 
 REAL_BVH = SHARED_DATA / "bvh"
 CM, CMU_UNIT = 0.01, 0.0254 / 0.45

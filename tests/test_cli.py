@@ -39,3 +39,24 @@ def test_console_script_is_installed():
     assert script is not None, "pip install . should install the fgposer console script"
     out = subprocess.run([script, "--version"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.startswith("fgposer ")
+
+
+def test_simulate_then_inspect(tmp_path):
+    out = tmp_path / "rec"
+    done = run("simulate", "--duration", "7", "--cameras", "2", "--noise", "harsh",
+               "--sensors", "sparse6", "--seed", "4", "-o", str(out))
+    assert done.returncode == 0, done.stderr
+    assert "6 IMUs (sparse6), 2 camera(s), noise harsh, seed 4" in done.stdout
+    shown = run("inspect", str(out))
+    assert shown.returncode == 0, shown.stderr
+    assert "IMUs (6):" in shown.stdout and "cam1" in shown.stdout
+    assert "detection rate" in shown.stdout and "outliers" in shown.stdout
+    again = run("simulate", "--duration", "7", "-o", str(out))
+    assert again.returncode == 2 and "already there" in again.stderr
+
+
+def test_inspect_names_a_broken_recording(tmp_path):
+    (tmp_path / "recording.toml").write_text("format_version = 1\nname = 'x'\n[subject\n")
+    shown = run("inspect", str(tmp_path))
+    assert shown.returncode == 2
+    assert "recording.toml" in shown.stderr and "Traceback" not in shown.stderr

@@ -224,7 +224,14 @@ class Skeleton:
 
     def standing_root_height(self) -> float:
         """Height (m) of the pelvis origin when standing in the T-pose with soles on z = 0."""
-        return float(anthropometry.RATIOS["hip_height"] * self.height_m)
+        # at zero angles every bone is parallel to the pelvis: heights add along the chain
+        lowest = 0.0
+        for side in ("l", "r"):
+            segments, offsets = self.sole_points(side)
+            for segment, offset in zip(segments, offsets, strict=True):
+                chain = self.ancestor[segment]
+                lowest = min(lowest, offset[2] + self.offsets[chain, 2].sum())
+        return float(-lowest)
 
     def points(self, names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Segment indices (N,) and bone-frame offsets (N, 3) m of named landmarks."""

@@ -113,6 +113,6 @@ def prepend_tpose(motion: Motion, hold_s: float = 2.0, blend_s: float = 1.0) -> 
     t = t - t[0]
     shift = n_pre / rate - motion.t_s[0]
     events = {k: v + shift for k, v in motion.events.items()}
-    events["tpose_end"] = n_hold / rate
+    events["tpose_end"] = float(t[n_hold])
     return Motion(skel, t, T, q, motion.name, events,
                   dict(motion.meta, tpose_prefix_s=n_pre / rate))

@@ -29,7 +29,7 @@ import numpy as np
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.body.anthropometry import ASSUMED, RATIOS
 from fgposer.config import load_toml
-from fgposer.geometry import exp_so3, hat, log_so3
+from fgposer.geometry import exp_so3, log_so3
 from fgposer.io.bvh import BvhMotion
 from fgposer.sim.motion import Motion
 
@@ -55,7 +55,7 @@ _MIDLINE_NAMES: dict[str, tuple[str, ...]] = {
     "spine1": ("abdomen", "LowerBack", "lowerback", "Spine", "spine", "spine_01", "Abdomen"),
     "spine2": ("Chest", "Spine1", "spine_02", "thorax", "Spine2"),
     "spine3": ("chest", "Chest2", "Spine1", "Spine2", "upperback", "spine_03", "Spine3"),
-    "neck": ("neck", "lowerneck", "Neck", "neck_01"),
+    "neck": ("lowerneck", "neck", "Neck", "neck_01"),
     "head": ("head", "Head"),
 }
 _ORDER = ("pelvis", "spine1", "spine3", "spine2", "neck", "head",
@@ -190,7 +190,8 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return exp_so3(axis / s * np.arctan2(s, c))
 
 
-def rest_alignment(skel: Skeleton, bvh: BvhMotion, mapping: dict[str, str]) -> dict[int, np.ndarray]:
+def rest_alignment(skel: Skeleton, bvh: BvhMotion,
+                   mapping: dict[str, str]) -> dict[int, np.ndarray]:
     """Our joint index -> D_j (3, 3): our bone's world orientation in the BVH's zero pose."""
     rest = bvh.rest_positions()
     ours_rest = forward_kinematics(skel, np.eye(4), skel.zero_pose()).p_world_joint

@@ -145,8 +145,9 @@ def _swing_bump(phase: np.ndarray) -> np.ndarray:
 def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cadence_hz: float,
                   clearance_rad: float = 0.0):
     """Joint angles (F, D), pelvis (yaw-free) rotation (F, 3, 3), the right leg's gait phase
-    (F,) in strides (heel strike at integers) and the stamp's impact time. ``clearance_rad`` adds knee flexion (and half as much dorsiflexion)
-    in swing, so that the swing foot clears the floor on our leg geometry."""
+    (F,) in strides (heel strike at integers) and the stamp's impact time. ``clearance_rad``
+    adds knee flexion (and half as much dorsiflexion) in swing, so that the swing foot clears
+    the floor on our leg geometry."""
     F = len(t)
     q = np.zeros((F, skel.n_dof))
     t_arms = p.tpose_s  # arms come down over 0.8 s
@@ -382,16 +383,20 @@ def make_walk(params: WalkParams | None = None, skeleton: Skeleton | None = None
     skel = skeleton or Skeleton.from_height(p.height_m)
     step = p.step_length_m if p.step_length_m is not None else 0.4 * skel.height_m
     clearance = MIN_TOE_CLEARANCE_OF_HEIGHT * skel.height_m
-    amp = 1.0
-    bump = _bisect(lambda b: _min_toe_clearance(skel, amp, b), clearance, 0.0,
-                   np.deg2rad(30.0), iterations=12)
-    for _ in range(2):  # step length and swing clearance hardly interact: two rounds settle
+    def clearance_bump(amp: float) -> float:
+        return _bisect(lambda b: _min_toe_clearance(skel, amp, b), clearance, 0.0,
+                       np.deg2rad(30.0), iterations=12)
+
+    def hip_amplitude(bump: float) -> float:
         if not _stride_length(skel, 0.3, bump) < 2 * step < _stride_length(skel, 1.6, bump):
             raise ValueError(f"step_length_m: {step:.2f} m is out of reach for a "
                              f"{skel.height_m:.2f} m subject (hip swing 0.3-1.6x normative)")
-        amp = _bisect(lambda a: _stride_length(skel, a, bump), 2 * step, 0.3, 1.6)
-        bump = _bisect(lambda b: _min_toe_clearance(skel, amp, b), clearance, 0.0,
-                       np.deg2rad(30.0), iterations=12)
+        return _bisect(lambda a: _stride_length(skel, a, bump), 2 * step, 0.3, 1.6)
+
+    bump = clearance_bump(1.0)
+    for _ in range(2):  # step length and swing clearance hardly interact: two rounds settle
+        amp = hip_amplitude(bump)
+        bump = clearance_bump(amp)
     cadence_hz = p.speed_m_s / (2.0 * step)
     # one extra second at the end keeps the root filter's edge effects out of the motion
     n = int(round(p.duration_s * p.rate_hz))

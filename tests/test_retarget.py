@@ -1,0 +1,70 @@
+"""Retargeting real CMU motion onto our Skeleton: names, accuracy, floor."""
+
+import numpy as np
+import pytest
+
+from fgposer.io.bvh import read_bvh
+from fgposer.sim.motion import prepend_tpose
+from fgposer.sim.retarget import joint_mapping, load_mapping, retarget
+
+CLIPS = ["walk_normal_cmu05_01", "walk_start_stop_cmu131_01", "forward_jumps_turn_around_cmu01_01",
+         "run_jog_cmu16_36", "dance_modern_cmu05_15", "kick_soccer_ball_cmu10_02",
+         "walk_normal_cmu16_15", "hop_start_stop_cmu131_03",
+         "jumping_jacks_twists_bend_squats_cmu13_29"]
+LONG = {"forward_jumps_turn_around_cmu01_01", "jumping_jacks_twists_bend_squats_cmu13_29"}
+
+
+@pytest.mark.parametrize("clip", CLIPS)
+def test_every_clip_retargets_within_a_few_cm_with_feet_on_the_floor(bvh_dir, clip):
+    bvh = read_bvh(bvh_dir / f"{clip}.bvh", drop_lead_in=True)
+    if clip in LONG:  # keep the suite fast: 8 s of the long clips
+        bvh = bvh.frames(0, int(8 * bvh.rate_hz))
+    motion, report = retarget(bvh)
+    assert motion.rate_hz == pytest.approx(60.0)
+    assert report.joint_error_cm_mean < 4.0 and report.joint_error_cm_p95 < 8.0
+    assert report.orientation_error_deg_mean < 10.0
+    assert report.contact_sole_height_cm_p95 < 3.0
+    lowest = np.minimum(motion.sole_points_world("l")[..., 2].min(axis=1),
+                        motion.sole_points_world("r")[..., 2].min(axis=1))
+    assert np.percentile(lowest, 5) > -0.03  # nothing sinks into the floor
+
+
+def test_names_cover_the_three_families(bvh_dir):
+    expected = {
+        "walk_normal_cmu05_01": {"l_hip": "lThigh", "l_shoulder": "lShldr",
+                                 "l_clavicle": "lCollar", "spine1": "abdomen"},
+        "forward_jumps_turn_around_cmu01_01": {"l_hip": "LeftUpLeg", "l_shoulder": "LeftArm",
+                                               "l_clavicle": "LeftShoulder",
+                                               "l_toe": "LeftToeBase"},
+        "walk_start_stop_cmu131_01": {"l_hip": "LeftHip", "l_shoulder": "LeftShoulder",
+                                      "l_clavicle": "LeftCollar", "neck": "lowerneck"},
+    }
+    for clip, pairs in expected.items():
+        mapping = joint_mapping(read_bvh(bvh_dir / f"{clip}.bvh"))
+        for ours, theirs in pairs.items():
+            assert mapping[ours] == theirs, (clip, ours)
+
+
+def test_mapping_override_file(bvh_dir, tmp_path):
+    bvh = read_bvh(bvh_dir / "walk_normal_cmu05_01.bvh")
+    path = tmp_path / "map.toml"
+    path.write_text('[joints]\nspine2 = "chest"\nspine3 = "neck"\n')
+    mapping = joint_mapping(bvh, load_mapping(path))
+    assert mapping["spine2"] == "chest" and mapping["spine3"] == "neck"
+    assert mapping.get("neck") != "neck"  # a BVH joint is used once
+    path.write_text('[joints]\nl_hip = "NoSuchThigh"\n')
+    with pytest.raises(ValueError, match="l_hip = 'NoSuchThigh': no such joint"):
+        joint_mapping(bvh, load_mapping(path))
+
+
+def test_tpose_prefix_holds_then_blends(bvh_dir):
+    bvh = read_bvh(bvh_dir / "run_jog_cmu16_36.bvh", drop_lead_in=True)
+    motion, _ = retarget(bvh)
+    full = prepend_tpose(motion, hold_s=2.0, blend_s=1.0)
+    hold = full.t_s < full.events["tpose_end"]
+    assert hold.sum() == 120
+    np.testing.assert_allclose(full.q[hold], 0.0)
+    np.testing.assert_allclose(full.q[-motion.n_frames:], motion.q)
+    soles = full.sole_points_world("l")[hold][..., 2]
+    np.testing.assert_allclose(soles, 0.0, atol=1e-9)
+    assert np.all(np.diff(full.t_s) > 0)

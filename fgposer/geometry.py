@@ -119,16 +119,16 @@ def vee(S: np.ndarray) -> np.ndarray:
 
 
 def _angle_coefficients(theta: np.ndarray):
-    """Return (a, b, c) = (sin t / t, (1 - cos t) / t^2, (t - sin t) / t^3), safe near 0."""
-    small = theta < _SMALL_ANGLE
-    t = np.where(small, 1.0, theta)
-    t2 = t * t
+    """Return (a, b, c) = (sin t / t, (1 - cos t) / t^2, (t - sin t) / t^3), safe near 0.
+
+    Below 1e-6 rad the angle is clamped: the coefficients are then their limits (1, 1/2,
+    1/6) to within 1e-13, and they multiply powers of [omega]x that are below 1e-6 anyway.
+    (1 - cos t) is computed as 2 sin^2(t / 2), without cancellation.
+    """
+    t = np.maximum(theta, _SMALL_ANGLE)
     sin_t = np.sin(t)
-    th2 = theta * theta
-    a = np.where(small, 1.0 - th2 / 6.0, sin_t / t)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(t)) / t2)
-    c = np.where(small, 1.0 / 6.0 - th2 / 120.0, (t - sin_t) / (t2 * t))
-    return a, b, c
+    half = np.sin(0.5 * t) / t
+    return sin_t / t, 2.0 * half * half, (t - sin_t) / (t * t * t)
 
 
 def exp_so3(omega: np.ndarray) -> np.ndarray:
@@ -138,6 +138,17 @@ def exp_so3(omega: np.ndarray) -> np.ndarray:
     a, b, _ = _angle_coefficients(theta)
     W = hat(omega)
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+
+
+def exp_so3_and_left_jacobian(omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exp(omega) and J_l(omega) (..., 3, 3) together, sharing their coefficients."""
+    omega = np.asarray(omega, dtype=float)
+    theta = np.sqrt(np.einsum("...i,...i->...", omega, omega))
+    a, b, c = _angle_coefficients(theta)
+    W = hat(omega)
+    W2 = W @ W
+    a, b, c = a[..., None, None], b[..., None, None], c[..., None, None]
+    return np.eye(3) + a * W + b * W2, np.eye(3) + b * W + c * W2
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:

@@ -24,7 +24,9 @@ from functools import cached_property
 import numpy as np
 
 from fgposer.body.skeleton import Skeleton
-from fgposer.geometry import exp_so3, hat, left_jacobian_so3
+from fgposer.geometry import exp_so3_and_left_jacobian, hat
+
+_I3 = np.eye(3)
 
 
 @dataclass(frozen=True)
@@ -40,8 +42,10 @@ class _Plan:
     euler_dof_by_slot: tuple[np.ndarray, ...]  # per slot k: DoF indices in that slot
     exp_joint: np.ndarray  # (M,) joint index of each rotation-vector joint
     exp_dof: np.ndarray  # (M, 3) DoF indices of each rotation-vector joint
+    exp_axes: np.ndarray  # (M, 3, 3) their component axes as columns
     jumps: tuple[np.ndarray, ...]  # (J + 1,) ancestor pointers per pointer-jumping round
     dof_parent: np.ndarray  # (D,) parent joint of each DoF's joint
+    moves: np.ndarray  # (J, D) float: 1 where DoF d moves bone j
 
 
 def _plan(skel: Skeleton) -> _Plan:
@@ -78,15 +82,17 @@ def _plan(skel: Skeleton) -> _Plan:
         euler_dof_by_slot=tuple(slot_table[slot_table[:, k] >= 0, k] for k in range(3)),
         exp_joint=np.array(exp_joint, dtype=int),
         exp_dof=np.array(exp_dof, dtype=int).reshape(-1, 3),
+        exp_axes=np.swapaxes(skel.dof_axes[np.array(exp_dof, dtype=int).reshape(-1, 3)], -1, -2),
         jumps=tuple(jumps),
         dof_parent=skel.parents[skel.dof_joint],
+        moves=skel.ancestor[:, skel.dof_joint].astype(float),
     )
     object.__setattr__(skel, "_fk_plan", plan)
     return plan
 
 
 @dataclass(frozen=True, eq=False)
-class Pose:
+class Pose:  # frozen, but cached_property may fill its __dict__
     """The result of forward kinematics for one frame (or a batch).
 
     Attributes:
@@ -129,10 +135,24 @@ class Pose:
         p_D_root = np.empty((len(p), 3, 6))
         p_D_root[:, :, :3] = -hat(p - t_root) @ R_root
         p_D_root[:, :, 3:] = R_root
-        lever = p[:, None, :] - self.p_world_joint[skel.dof_joint][None, :, :]  # (N, D, 3)
-        p_D_q = np.cross(self.dof_axis_world[None, :, :], lever)
-        p_D_q *= skel.ancestor[segments][:, skel.dof_joint][:, :, None]
-        return p_D_root, np.swapaxes(p_D_q, 1, 2)
+        # omega_d x (p - p_j(d)) = -[p]_x omega_d - omega_d x p_j(d): one matrix product
+        p_D_q = -(hat(p) @ self._axes_T) - self._axis_moment_T
+        p_D_q *= self._moves[segments][:, None, :]
+        return p_D_root, p_D_q
+
+    @cached_property
+    def _axes_T(self) -> np.ndarray:
+        return np.ascontiguousarray(self.dof_axis_world.T)  # (3, D)
+
+    @cached_property
+    def _axis_moment_T(self) -> np.ndarray:
+        """(3, D): omega_d x p_joint(d), the moment part of each DoF's screw."""
+        p_joint = self.p_world_joint[self.skeleton.dof_joint]
+        return -(hat(p_joint) @ self.dof_axis_world[:, :, None])[:, :, 0].T
+
+    @property
+    def _moves(self) -> np.ndarray:
+        return _plan(self.skeleton).moves
 
     def joint_jacobians(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Joint positions (J, 3) and their Jacobians (J, 3, 6), (J, 3, D)."""
@@ -154,8 +174,8 @@ class Pose:
         Rt = np.swapaxes(R, -1, -2)
         theta_D_root = np.zeros((len(segments), 3, 6))
         theta_D_root[:, :, :3] = Rt @ self.T_world_pelvis[:3, :3]
-        theta_D_q = Rt @ self.dof_axis_world.T[None, :, :]
-        theta_D_q *= skel.ancestor[segments][:, skel.dof_joint][:, None, :]
+        theta_D_q = Rt @ self._axes_T
+        theta_D_q *= self._moves[segments][:, None, :]
         return R, theta_D_root, theta_D_q
 
     @cached_property
@@ -181,7 +201,7 @@ def local_rotations(skel: Skeleton, q: np.ndarray) -> tuple[np.ndarray, np.ndarr
     batch = q.shape[:-1]
     J, D = skel.n_joints, skel.n_dof
     R_local = np.empty(batch + (J, 3, 3))
-    R_local[..., 0, :, :] = np.eye(3)
+    R_local[..., 0, :, :] = _I3
     axis_parent = np.empty(batch + (D, 3))
 
     if len(plan.euler_joint):
@@ -189,9 +209,9 @@ def local_rotations(skel: Skeleton, q: np.ndarray) -> tuple[np.ndarray, np.ndarr
         # [a]x^2), padded to 3 slots per joint with identities
         angle = q[..., plan.euler_dof, None, None]
         slots = np.empty(batch + (D + 1, 3, 3))
-        slots[..., -1, :, :] = np.eye(3)
+        slots[..., -1, :, :] = _I3
         slots[..., plan.euler_dof, :, :] = (
-            np.eye(3) + np.sin(angle) * plan.euler_K + (1.0 - np.cos(angle)) * plan.euler_K2
+            _I3 + np.sin(angle) * plan.euler_K + (1.0 - np.cos(angle)) * plan.euler_K2
         )
         S = slots[..., plan.euler_slot, :, :]  # (..., E, 3, 3, 3); slot -1 reads the identity
         P1 = S[..., 0, :, :]
@@ -205,12 +225,12 @@ def local_rotations(skel: Skeleton, q: np.ndarray) -> tuple[np.ndarray, np.ndarr
                 prefix[..., used, :, :] @ skel.dof_axes[plan.euler_dof_by_slot[k], :, None]
             )[..., 0]
     if len(plan.exp_joint):
-        A = np.swapaxes(skel.dof_axes[plan.exp_dof], -1, -2)  # (M, 3, 3), columns = axes
-        rotvec = np.einsum("mij,...mj->...mi", A, q[..., plan.exp_dof])
-        R_local[..., plan.exp_joint, :, :] = exp_so3(rotvec)
+        A = plan.exp_axes  # (M, 3, 3), columns = the components' axes
+        rotvec = (A @ q[..., plan.exp_dof, None])[..., 0]
+        R_exp, J_left = exp_so3_and_left_jacobian(rotvec)
+        R_local[..., plan.exp_joint, :, :] = R_exp
         # Exp(r + dr) = Exp(J_l(r) dr) Exp(r): DoF k turns the bone about J_l(r) A e_k
-        axes = left_jacobian_so3(rotvec) @ A  # (..., M, 3, 3)
-        axis_parent[..., plan.exp_dof, :] = np.swapaxes(axes, -1, -2)
+        axis_parent[..., plan.exp_dof, :] = np.swapaxes(J_left @ A, -1, -2)
     return R_local, axis_parent
 
 
@@ -227,8 +247,9 @@ def forward_kinematics(skel: Skeleton, T_world_pelvis: np.ndarray, q: np.ndarray
         raise ValueError(f"forward_kinematics: expected T_world_pelvis (..., 4, 4) and q "
                          f"(..., {skel.n_dof}), got {T.shape} and {q.shape}")
     batch = np.broadcast_shapes(T.shape[:-2], q.shape[:-1])
-    T = np.broadcast_to(T, batch + (4, 4))
-    q = np.broadcast_to(q, batch + (skel.n_dof,))
+    if batch:  # one frame (the solver's case) needs no broadcasting
+        T = np.broadcast_to(T, batch + (4, 4))
+        q = np.broadcast_to(q, batch + (skel.n_dof,))
     R_local, axis_parent = local_rotations(skel, q)
 
     # Chain the transforms T_parent_joint = [R_local, offset] by pointer jumping: after k
@@ -240,7 +261,7 @@ def forward_kinematics(skel: Skeleton, T_world_pelvis: np.ndarray, q: np.ndarray
     chain[..., :J, :3, :3] = R_local
     chain[..., :J, :3, 3] = skel.offsets
     chain[..., :, 3, 3] = 1.0
-    chain[..., J, :3, :3] = np.eye(3)
+    chain[..., J, :3, :3] = _I3
     chain[..., 0, :, :] = T @ chain[..., 0, :, :]
     for pointer in plan.jumps:
         chain = chain[..., pointer, :, :] @ chain

@@ -1,0 +1,14 @@
+"""The estimator's cost terms as GTSAM factors.
+
+Each term has a pure, vectorised residual function with analytic Jacobians (what the tests
+exercise) and a builder that wraps it into one ``gtsam.CustomFactor`` per frame, vectorised
+over that term's measurements. All of a frame's factors share one forward-kinematics
+evaluation per linearisation point (:class:`fgposer.factors.frame.FrameCache`).
+
+Variables (DESIGN.md §4): ``X(t)`` a ``gtsam.Pose3`` (T_world_pelvis), ``Q(t)`` the joint
+angles (a vector of the Skeleton's DoF, rad).
+"""
+
+from gtsam.symbol_shorthand import Q, X
+
+__all__ = ["Q", "X"]

@@ -1,0 +1,94 @@
+"""E_G, the paper's Eq. 9: the ground-contact constraint.
+
+For foot g, the 2D ankle keypoint's viewing ray is cut with the plane z = h through the
+model's ankle (h = z of p_ankle(X, Q)); the residual is the ankle's horizontal offset from
+that cut, r_g = p_ankle,xy - P_g,xy(h) (m), weighted lambda log(1 + a_g |r_g|^2) with
+a_g = c_g w_g delta_g / scale^2: c_g the contact confidence from the foot IMU's gravity-free
+acceleration, w_g the ankle keypoint's biweight, delta_g = 1 for the lower foot (from the
+previous solution, so the factor stays smooth), Cauchy per foot.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.body import Pose
+from fgposer.camera import ray_plane_z
+from fgposer.factors import Q, X
+from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
+from fgposer.factors.robust import cauchy_k, cauchy_rows
+from fgposer.factors.weights import ContactWeights
+
+
+def contact_confidence(acc_free_m_s2: np.ndarray, beta_g_m_s2: float,
+                       epsilon_m_s2: float) -> np.ndarray:
+    """c_g = min(1, beta_G / (|a_g| + eps)) for gravity-free accelerations (..., 3) m/s^2."""
+    norm = np.linalg.norm(np.asarray(acc_free_m_s2, dtype=float), axis=-1)
+    return np.minimum(1.0, beta_g_m_s2 / (norm + epsilon_m_s2))
+
+
+def lower_foot(pose: Pose) -> dict[str, float]:
+    """delta_g: 1.0 for the foot whose lowest sole point is lower than the other's, else 0."""
+    z = pose.lowest_sole_z
+    return {"l": float(z["l"] < z["r"]), "r": float(z["r"] <= z["l"])}
+
+
+def contact_residual(ankle, origin_world: np.ndarray, dir_world: np.ndarray,
+                     min_abs_dir_z: float):
+    """Horizontal offsets of ankles from their rays' cuts with the planes through them.
+
+    Args:
+        ankle: (p (G, 3), p_D_root (G, 3, 6), p_D_q (G, 3, D)) model ankles and Jacobians.
+        origin_world: (3,) camera centre; dir_world: (G, 3) the ankle keypoints' rays.
+    Returns:
+        r (G, 2) m, r_D_root (G, 2, 6), r_D_q (G, 2, D), valid (G,) (rows where the ray
+        runs nearly parallel to the floor or the cut lies behind the camera are zero).
+    """
+    p, p_D_root, p_D_q = ankle
+    cut, cut_D_h, valid = ray_plane_z(origin_world, dir_world, p[:, 2], min_abs_dir_z)
+    r = np.where(valid[:, None], p[:, :2] - cut[:, :2], 0.0)
+    # d r / d x = d p_xy / d x - (d cut_xy / d h) (d p_z / d x)
+    lever = cut_D_h[:, :2, None] * valid[:, None, None]
+    r_D_root = (p_D_root[:, :2] - lever * p_D_root[:, 2:3]) * valid[:, None, None]
+    r_D_q = (p_D_q[:, :2] - lever * p_D_q[:, 2:3]) * valid[:, None, None]
+    return r, r_D_root, r_D_q, valid
+
+
+def contact_factor(cache: FrameCache, t: int, origin_world: np.ndarray,
+                   feet: dict[str, tuple[np.ndarray, float]],
+                   weights: ContactWeights) -> gtsam.CustomFactor | None:
+    """One factor for the feet seen by one camera in frame t; None if none is usable.
+
+    Args:
+        origin_world: (3,) the camera centre.
+        feet: side ("l"/"r") -> (ray direction (3,) of the ankle keypoint in the world,
+            weight c_g w_g delta_g). Feet with weight 0 or a non-finite ray are dropped.
+    """
+    if not weights.enabled or weights.lam <= 0:
+        return None
+    sides = [s for s, (d, w) in feet.items() if w > 0 and np.isfinite(d).all() and np.isfinite(w)]
+    if not sides:
+        return None
+    ankles = np.array([cache.skeleton.joint_index(f"{s}_ankle") for s in sides])
+    dirs = np.array([feet[s][0] for s in sides], dtype=float)
+    a = np.array([feet[s][1] for s in sides]) / weights.scale_m**2
+    k = cauchy_k(weights.lam)
+    inv_sigma = (k * np.sqrt(a))[:, None]
+    min_dir_z = float(np.sin(np.deg2rad(weights.min_ray_angle_deg)))
+    origin = np.asarray(origin_world, dtype=float)
+    D = cache.skeleton.n_dof
+    name = "ankles:" + "".join(sides)
+    offsets = np.zeros((len(sides), 3))
+    cache.register(t, name, ankles, offsets)
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        _, p, p_D_root, p_D_q = cache.points(values, t, name, ankles, offsets)
+        r, r_D_root, r_D_q, _ = contact_residual((p, p_D_root, p_D_q), origin, dirs, min_dir_z)
+        e = r * inv_sigma
+        J = [r_D_root * inv_sigma[:, :, None], r_D_q * inv_sigma[:, :, None]] if linearize \
+            else None
+        rows, J = cauchy_rows(e, k, J)
+        return rows.ravel(), (root_and_q(*J) if linearize else None)
+
+    return custom_factor([X(t), Q(t)], [6, D], 2 * len(sides), evaluate, "ground contact")

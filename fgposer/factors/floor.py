@@ -1,0 +1,42 @@
+"""The floor over the window (beyond the paper): a sole point in contact is at z = 0.
+Residual p_k,z (N,) m, weighted by the contact confidence, Cauchy."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.factors import Q, X
+from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.weights import FloorWeights
+
+
+def floor_residual(points):
+    """r (N, 1) m = p_z, and [r_D_root (N, 1, 6), r_D_q (N, 1, D)]."""
+    p, p_D_root, p_D_q = points
+    return p[:, 2:3], [p_D_root[:, 2:3], p_D_q[:, 2:3]]
+
+
+def floor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.ndarray,
+                 confidence: np.ndarray, weights: FloorWeights) -> gtsam.CustomFactor | None:
+    """A factor on frame t for sole points in contact (confidence 0 drops a point)."""
+    if not weights.enabled or weights.sigma_m <= 0:
+        return None
+    c = np.asarray(confidence, dtype=float)
+    keep = np.isfinite(c) & (c > 0)
+    if not keep.any():
+        return None
+    segments, offsets = np.asarray(segments)[keep], np.asarray(offsets)[keep]
+    scale = (np.sqrt(c[keep]) / weights.sigma_m)[:, None]
+    n, D = len(segments), cache.skeleton.n_dof
+    name = "soles:" + ",".join(map(str, segments)) + ":" + np.asarray(offsets).tobytes().hex()
+    cache.register(t, name, segments, offsets)
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        r, jac = floor_residual(cache.points(values, t, name, segments, offsets)[1:])
+        rows, J = cauchy_rows(r * scale, weights.cauchy_k,
+                              [j * scale[:, :, None] for j in jac] if linearize else None)
+        return rows.ravel(), ([j.reshape(n, -1) for j in J] if linearize else None)
+
+    return custom_factor([X(t), Q(t)], [6, D], n, evaluate, "floor")

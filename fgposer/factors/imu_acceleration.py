@@ -1,0 +1,71 @@
+"""IMU acceleration over the window (beyond the paper): the accelerometers see the motion.
+
+For sensor s on a bone: (p_s[t+1] - 2 p_s[t] + p_s[t-1]) / dt^2 = a_s[t], with p_s the
+sensor's forward-kinematics position and a_s = R_world_sensor f_s + g the measured specific
+force rotated to the world, gravity g = (0, 0, -9.81) m/s^2 added back. Residual (N, 3)
+m/s^2, Cauchy per sensor. The pelvis sensor alone constrains depth between foot contacts.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.factors import Q, X
+from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.weights import ImuAccelerationWeights
+
+
+def imu_acceleration_residual(points_prev, points, points_next, acc_world_m_s2: np.ndarray,
+                              dt_s: float):
+    """Residuals (N, 3) m/s^2 and their Jacobians for the three frames.
+
+    Args:
+        points_*: (p (N, 3), p_D_root (N, 3, 6), p_D_q (N, 3, D)) sensor positions and their
+            Jacobians at t-1, t, t+1.
+        acc_world_m_s2: (N, 3) measured accelerations in the world, gravity removed.
+    Returns:
+        r (N, 3) and the list [r_D_root(t-1), r_D_q(t-1), r_D_root(t), r_D_q(t),
+        r_D_root(t+1), r_D_q(t+1)].
+    """
+    inv = 1.0 / (dt_s * dt_s)
+    r = (points_next[0] - 2.0 * points[0] + points_prev[0]) * inv - acc_world_m_s2
+    jac = []
+    for pts, s in ((points_prev, inv), (points, -2.0 * inv), (points_next, inv)):
+        jac += [s * pts[1], s * pts[2]]
+    return r, jac
+
+
+def imu_acceleration_factor(cache: FrameCache, t: int, segments: np.ndarray,
+                            offsets: np.ndarray, acc_world_m_s2: np.ndarray, dt_s: float,
+                            weights: ImuAccelerationWeights) -> gtsam.CustomFactor | None:
+    """A factor on the frames t-1, t, t+1 for all sensors with a finite measurement.
+
+    Args:
+        segments: (N,) bones of the sensors; offsets: (N, 3) m sensor positions on them.
+        acc_world_m_s2: (N, 3) R_world_sensor f + g at frame t.
+    """
+    if not weights.enabled or weights.sigma_m_s2 <= 0:
+        return None
+    acc = np.asarray(acc_world_m_s2, dtype=float)
+    keep = np.isfinite(acc).all(axis=1)
+    if not keep.any():
+        return None
+    segments, offsets, acc = np.asarray(segments)[keep], np.asarray(offsets)[keep], acc[keep]
+    n = len(segments)
+    inv_sigma = 1.0 / weights.sigma_m_s2
+    D = cache.skeleton.n_dof
+    name = "imu:" + ",".join(map(str, segments))
+    keys = [X(t - 1), Q(t - 1), X(t), Q(t), X(t + 1), Q(t + 1)]
+    for f in (t - 1, t, t + 1):
+        cache.register(f, name, segments, offsets)
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        pts = [cache.points(values, f, name, segments, offsets)[1:] for f in (t - 1, t, t + 1)]
+        r, jac = imu_acceleration_residual(*pts, acc, dt_s)
+        rows, J = cauchy_rows(r * inv_sigma, weights.cauchy_k,
+                              [j * inv_sigma for j in jac] if linearize else None)
+        return rows.ravel(), ([j.reshape(3 * n, -1) for j in J] if linearize else None)
+
+    return custom_factor(keys, [6, D] * 3, 3 * n, evaluate, "imu acceleration")

@@ -1,0 +1,81 @@
+"""E_O, the paper's Eq. 3: each IMU's bone orientation against the model's.
+
+Residual per IMU i: the chordal vector r_i = 2 sqrt(2) v_i with (w_i, v_i) the unit
+quaternion (w >= 0) of R_meas_i^T R_i(X, Q), so that |r_i|^2 = |R_meas_i - R_i|_F^2 =
+4 (1 - cos theta) exactly: the paper's Frobenius cost, pointing along the error's axis.
+Weighted lambda |r|^2, i.e. sigma = 1 / sqrt(2 lambda).
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.body import Pose
+from fgposer.factors import Q, X
+from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
+from fgposer.factors.weights import OrientationWeights
+from fgposer.geometry import hat, matrix_to_quat_wxyz
+
+
+def _half_angle_vector(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit quaternions (w >= 0) of rotations M (N, 3, 3): scalar w (N,) and vector v (N, 3).
+
+    Closed form from the trace where the angle is below about 175 deg; Shepperd's method
+    (fgposer.geometry) for the rest.
+    """
+    tr = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    w = 0.5 * np.sqrt(np.maximum(1.0 + tr, 0.0))
+    safe = w > 0.05
+    inv = 0.25 / np.where(safe, w, 1.0)
+    v = np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0],
+                  M[:, 1, 0] - M[:, 0, 1]], axis=-1) * inv[:, None]
+    if not safe.all():
+        q = matrix_to_quat_wxyz(M[~safe])
+        w = w.copy()
+        w[~safe], v[~safe] = q[:, 0], q[:, 1:]
+    return w, v
+
+
+def orientation_residual(pose: Pose, segments: np.ndarray, R_world_bone_meas: np.ndarray):
+    """Chordal orientation residuals of the bones ``segments`` (N,) against measured world
+    orientations (N, 3, 3).
+
+    With (w, v) the unit quaternion (w >= 0) of M = R_meas^T R, the residual is
+    r = 2 sqrt(2) v: |r| = 2 sqrt(2) sin(theta / 2) = |R_meas - R|_F, along M's axis. A right
+    perturbation R Exp(d) turns (w, v) by (1, d / 2), so dr/dd = sqrt(2) (w I + [v]x).
+
+    Returns r (N, 3) (dimensionless), r_D_root (N, 3, 6) and r_D_q (N, 3, D).
+    """
+    R, theta_D_root, theta_D_q = pose.rotation_jacobians(segments)
+    w, v = _half_angle_vector(np.swapaxes(R_world_bone_meas, -1, -2) @ R)
+    r_D_theta = np.sqrt(2.0) * (w[:, None, None] * np.eye(3) + hat(v))
+    return 2.0 * np.sqrt(2.0) * v, r_D_theta @ theta_D_root, r_D_theta @ theta_D_q
+
+
+def orientation_factor(cache: FrameCache, t: int, segments: np.ndarray,
+                       R_world_bone_meas: np.ndarray,
+                       weights: OrientationWeights) -> gtsam.CustomFactor | None:
+    """One factor for all IMUs of frame t; None if there is nothing to constrain.
+
+    Args:
+        segments: (N,) joint indices of the bones carrying IMUs.
+        R_world_bone_meas: (N, 3, 3) their measured world orientations (the IMU orientation
+            after calibration: R_world_imuworld R_imuworld_sensor R_bone_sensor^T).
+    """
+    segments = np.asarray(segments, dtype=int)
+    R_meas = np.asarray(R_world_bone_meas, dtype=float)
+    keep = np.isfinite(R_meas).all(axis=(1, 2))
+    segments, R_meas = segments[keep], R_meas[keep]
+    if not weights.enabled or weights.lam <= 0 or len(segments) == 0:
+        return None
+    whiten = np.sqrt(2.0 * weights.lam)  # lambda |r|^2 = 0.5 |whiten r|^2
+    D = cache.skeleton.n_dof
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        pose = cache.pose(values, t)
+        r, r_D_root, r_D_q = orientation_residual(pose, segments, R_meas)
+        J = root_and_q(whiten * r_D_root, whiten * r_D_q) if linearize else None
+        return whiten * r.ravel(), J
+
+    return custom_factor([X(t), Q(t)], [6, D], 3 * len(segments), evaluate, "imu orientation")

@@ -1,0 +1,46 @@
+"""E_ROM, the paper's Eqs. 4-5: joint angles outside their normal range of motion.
+
+Residual per DoF d: the violation v_d = min(0, q_d - lo_d) + max(0, q_d - hi_d) (rad), with
+lambda log(1 + (v / scale)^2) per DoF (Cauchy). Inside the range the residual and its
+derivative are 0.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.factors import Q
+from fgposer.factors.frame import custom_factor
+from fgposer.factors.robust import cauchy_k, cauchy_rows
+from fgposer.factors.weights import RomWeights
+
+
+def rom_residual(q: np.ndarray, rom_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Violations v (D,) rad of joint angles q (D,) against [lo, hi] (D, 2), and dv/dq (D,)
+    (the diagonal of the Jacobian: 1 outside the range, 0 inside)."""
+    below = q < rom_rad[:, 0]
+    above = q > rom_rad[:, 1]
+    v = np.where(below, q - rom_rad[:, 0], 0.0) + np.where(above, q - rom_rad[:, 1], 0.0)
+    return v, (below | above).astype(float)
+
+
+def rom_factor(t: int, rom_rad: np.ndarray, weights: RomWeights) -> gtsam.CustomFactor | None:
+    """One factor on Q(t) for all DoF with a range of motion; None when switched off."""
+    if not weights.enabled or weights.lam <= 0:
+        return None
+    rom = np.asarray(rom_rad, dtype=float)
+    D = len(rom)
+    k = cauchy_k(weights.lam)
+    # lambda log(1 + a v^2), a = 1 / scale^2: whitened e = v / sigma, sigma = 1 / (k sqrt(a))
+    inv_sigma = k / np.deg2rad(weights.scale_deg)
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        q = values.atVector(Q(t))
+        v, dv = rom_residual(q, rom)
+        e = (inv_sigma * v)[:, None]
+        J = [(inv_sigma * np.diag(dv))[:, None, :]] if linearize else None
+        rows, J = cauchy_rows(e, k, J)
+        return rows.ravel(), ([J[0].reshape(D, D)] if linearize else None)
+
+    return custom_factor([Q(t)], [D], D, evaluate, "range of motion")

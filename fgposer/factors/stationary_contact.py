@@ -1,0 +1,46 @@
+"""Stationary contact over the window (beyond the paper): a sole point in contact does not
+slide. Residual p_k[t] - p_k[t-1] (N, 3) m, weighted by the contact confidence, Cauchy."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.factors import Q, X
+from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.weights import StationaryContactWeights
+
+
+def stationary_residual(points_prev, points):
+    """r (N, 3) m = p[t] - p[t-1], and [r_D_root(t-1), r_D_q(t-1), r_D_root(t), r_D_q(t)]."""
+    return points[0] - points_prev[0], [-points_prev[1], -points_prev[2], points[1], points[2]]
+
+
+def stationary_contact_factor(cache: FrameCache, t: int, segments: np.ndarray,
+                              offsets: np.ndarray, confidence: np.ndarray,
+                              weights: StationaryContactWeights) -> gtsam.CustomFactor | None:
+    """A factor on frames t-1 and t for sole points (segments (N,), offsets (N, 3) m) in
+    contact with confidences (N,) in [0, 1]; points with confidence 0 are dropped."""
+    if not weights.enabled or weights.sigma_m <= 0:
+        return None
+    c = np.asarray(confidence, dtype=float)
+    keep = np.isfinite(c) & (c > 0)
+    if not keep.any():
+        return None
+    segments, offsets = np.asarray(segments)[keep], np.asarray(offsets)[keep]
+    scale = (np.sqrt(c[keep]) / weights.sigma_m)[:, None]
+    n, D = len(segments), cache.skeleton.n_dof
+    name = "soles:" + ",".join(map(str, segments)) + ":" + np.asarray(offsets).tobytes().hex()
+    for f in (t - 1, t):
+        cache.register(f, name, segments, offsets)
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        pts = [cache.points(values, f, name, segments, offsets)[1:] for f in (t - 1, t)]
+        r, jac = stationary_residual(*pts)
+        rows, J = cauchy_rows(r * scale, weights.cauchy_k,
+                              [j * scale[:, :, None] for j in jac] if linearize else None)
+        return rows.ravel(), ([j.reshape(3 * n, -1) for j in J] if linearize else None)
+
+    return custom_factor([X(t - 1), Q(t - 1), X(t), Q(t)], [6, D, 6, D], 3 * n, evaluate,
+                         "stationary contact")

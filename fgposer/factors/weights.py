@@ -1,0 +1,144 @@
+"""Weights of every cost term, loaded from ``configs/factors.toml``.
+
+The paper's per-frame cost (Eq. 2) is E = E_O + lambda_ROM E_ROM + lambda_P E_P + lambda_G E_G
+with Cauchy losses log(1 + x) inside E_ROM, E_P and E_G. The paper does not say in which
+units its angles, pixels and metres enter those logs, so each robust term has an explicit
+``scale`` (the unit its residual is measured in inside the log); the lambdas default to the
+paper's TPE-tuned values (lambda_ROM = 0.01, lambda_P = 5e-4, lambda_G = 5e-3; its Sec. 4.2).
+The window's temporal terms (beyond the paper) have Gaussian sigmas and a Cauchy k.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from fgposer.config import config_path, load_toml
+
+
+@dataclass(frozen=True)
+class OrientationWeights:
+    """E_O (Eq. 3): lambda * sum_i |R_meas_i - R_i|_F^2 (no robust loss, as in the paper)."""
+
+    enabled: bool = True
+    lam: float = 1.0
+
+
+@dataclass(frozen=True)
+class RomWeights:
+    """E_ROM (Eqs. 4-5): lambda * sum_dof log(1 + (violation / scale)^2)."""
+
+    enabled: bool = True
+    lam: float = 0.01
+    scale_deg: float = 1.0
+
+
+@dataclass(frozen=True)
+class KeypointWeights:
+    """E_P (Eqs. 6-8): lambda * sum_k log(1 + w_k c_k |uv_meas - uv|^2 / scale^2), and the
+    adaptive biweight w_k = exp(-d^2 / (2 s^2 kappa^2)) if d < beta s kappa else 0."""
+
+    enabled: bool = True
+    lam: float = 5e-4
+    scale_px: float = 1.0
+    adaptive: bool = True  # False: w_k = 1 (the paper's F(full, w_p = 1))
+    biweight_s_px: float = 140.0
+    biweight_beta: float = 2.0
+    min_conf: float = 0.05  # detections below this confidence are dropped
+
+
+@dataclass(frozen=True)
+class ContactWeights:
+    """E_G (Eq. 9): lambda * sum_g log(1 + c_g w_g delta_g |p_ankle - P_g|^2 / scale^2), with
+    c_g = min(1, beta_G / (|a_g| + eps)) from the foot IMU's gravity-free acceleration."""
+
+    enabled: bool = True
+    lam: float = 5e-3
+    scale_m: float = 0.01
+    beta_g_m_s2: float = 5.0
+    epsilon_m_s2: float = 1e-6
+    min_ray_angle_deg: float = 2.0  # rays closer to horizontal than this are dropped
+
+
+@dataclass(frozen=True)
+class SmoothnessWeights:
+    """Joint-angle second difference (q[t+1] - 2 q[t] + q[t-1]) / dt^2 ~ N(0, sigma^2)."""
+
+    enabled: bool = True
+    sigma_rad_s2: float = 100.0
+
+
+@dataclass(frozen=True)
+class ImuAccelerationWeights:
+    """Sensor position second difference = R_world_sensor f + g, Cauchy per sensor."""
+
+    enabled: bool = True
+    sigma_m_s2: float = 2.0
+    cauchy_k: float = 2.0
+
+
+@dataclass(frozen=True)
+class StationaryContactWeights:
+    """A sole point in contact does not move between frames (sigma per frame), Cauchy."""
+
+    enabled: bool = True
+    sigma_m: float = 0.003
+    cauchy_k: float = 3.0
+
+
+@dataclass(frozen=True)
+class FloorWeights:
+    """A sole point in contact is at z = 0 (sigma), Cauchy."""
+
+    enabled: bool = True
+    sigma_m: float = 0.01
+    cauchy_k: float = 3.0
+
+
+@dataclass(frozen=True)
+class FactorWeights:
+    orientation: OrientationWeights = field(default_factory=OrientationWeights)
+    rom: RomWeights = field(default_factory=RomWeights)
+    keypoints: KeypointWeights = field(default_factory=KeypointWeights)
+    contact: ContactWeights = field(default_factory=ContactWeights)
+    smoothness: SmoothnessWeights = field(default_factory=SmoothnessWeights)
+    imu_acceleration: ImuAccelerationWeights = field(default_factory=ImuAccelerationWeights)
+    stationary_contact: StationaryContactWeights = field(
+        default_factory=StationaryContactWeights)
+    floor: FloorWeights = field(default_factory=FloorWeights)
+
+
+def _section(cls, table: dict, where: str):
+    known = {f.name: f.type for f in fields(cls)}
+    unknown = set(table) - set(known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; expected some of "
+                         f"{sorted(known)}")
+    values = {}
+    for key, value in table.items():
+        if known[key] in ("bool", bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{where}: {key}: expected true or false, got {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
+            raise ValueError(f"{where}: {key}: expected a number >= 0, got {value!r}")
+        values[key] = value
+    return cls(**values)
+
+
+def factor_weights_from_dict(doc: dict, where: str = "factor weights") -> FactorWeights:
+    """FactorWeights from a dict of tables (as in configs/factors.toml)."""
+    known = {f.name: f.default_factory for f in fields(FactorWeights)}
+    unknown = set(doc) - set(known)
+    if unknown:
+        raise ValueError(f"{where}: unknown table(s) {sorted(unknown)}; expected some of "
+                         f"{sorted(known)}")
+    return FactorWeights(**{
+        name: _section(type(factory()), doc[name], f"{where} [{name}]")
+        for name, factory in known.items() if name in doc
+    })
+
+
+def load_factor_weights(path: str | Path | None = None) -> FactorWeights:
+    """Load weights from a TOML file (the shipped configs/factors.toml by default)."""
+    path = Path(path) if path is not None else config_path("factors.toml")
+    return factor_weights_from_dict(load_toml(path), str(path))

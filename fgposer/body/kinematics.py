@@ -129,7 +129,6 @@ class Pose:  # frozen, but cached_property may fill its __dict__
         return p, *self._point_jacobians(p, np.asarray(segments, dtype=int))
 
     def _point_jacobians(self, p: np.ndarray, segments: np.ndarray):
-        skel = self.skeleton
         R_root = self.T_world_pelvis[:3, :3]
         t_root = self.T_world_pelvis[:3, 3]
         p_D_root = np.empty((len(p), 3, 6))
@@ -168,7 +167,6 @@ class Pose:  # frozen, but cached_property may fill its __dict__
         Returns:
             R_world_bone (N, 3, 3); theta_D_root (N, 3, 6); theta_D_q (N, 3, D).
         """
-        skel = self.skeleton
         segments = np.asarray(segments, dtype=int)
         R = self.R_world_joint[segments]
         Rt = np.swapaxes(R, -1, -2)

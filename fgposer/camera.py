@@ -45,17 +45,20 @@ def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distort normalised coordinates (N, 2) -> (xy_d (N, 2), xyd_D_xy (N, 2, 2))."""
     k1, k2, p1, p2, k3 = dist
     x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
+    xx, yy, xy_ = x * x, y * y, x * y
+    r2 = xx + yy
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    radial_D_r2 = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    radial_D_r2 = 2.0 * (k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2))
+    out = np.empty((len(xy), 2))
+    out[:, 0] = x * radial + 2.0 * p1 * xy_ + p2 * (r2 + 2.0 * xx)
+    out[:, 1] = y * radial + p1 * (r2 + 2.0 * yy) + 2.0 * p2 * xy_
     J = np.empty((len(xy), 2, 2))
-    J[:, 0, 0] = radial + 2.0 * x * x * radial_D_r2 + 2.0 * p1 * y + 6.0 * p2 * x
-    J[:, 0, 1] = 2.0 * x * y * radial_D_r2 + 2.0 * p1 * x + 2.0 * p2 * y
-    J[:, 1, 0] = 2.0 * x * y * radial_D_r2 + 2.0 * p1 * x + 2.0 * p2 * y
-    J[:, 1, 1] = radial + 2.0 * y * y * radial_D_r2 + 6.0 * p1 * y + 2.0 * p2 * x
-    return np.stack([xd, yd], axis=-1), J
+    cross = xy_ * radial_D_r2 + 2.0 * (p1 * x + p2 * y)
+    J[:, 0, 0] = radial + xx * radial_D_r2 + 2.0 * p1 * y + 6.0 * p2 * x
+    J[:, 0, 1] = cross
+    J[:, 1, 0] = cross
+    J[:, 1, 1] = radial + yy * radial_D_r2 + 6.0 * p1 * y + 2.0 * p2 * x
+    return out, J
 
 
 def _check_positive_int(value: Any, name: str) -> int:
@@ -332,23 +335,39 @@ class Camera:
         return self._project(p_world, with_jacobian=True)
 
     def _project(self, p_world: np.ndarray, with_jacobian: bool):
-        p_world = check_shape(p_world, (None, 3), "p_world")
+        p_world = np.asarray(p_world, dtype=float)
+        if p_world.ndim != 2 or p_world.shape[1] != 3:
+            check_shape(p_world, (None, 3), "p_world")  # raises with a clear message
         p_cam = p_world @ self.R_cam_world.T + self.t_cam_world
         depth = p_cam[:, 2]
         z = np.maximum(depth, MIN_DEPTH)
-        xy = p_cam[:, :2] / z[:, None]
-        xy_d, xyd_D_xy = _distort(xy, self.dist)
-        focal = np.array([self.fx, self.fy])
-        uv_px = xy_d * focal + np.array([self.cx, self.cy])
-        if not with_jacobian:
-            return uv_px, depth, None
+        inv_z = 1.0 / z
+        xy = p_cam[:, :2] * inv_z[:, None]
+        focal, centre = self._focal_centre
+        if not self._distorted:
+            uv_px = xy * focal + centre
+            if not with_jacobian:
+                return uv_px, depth, None
+            xyd_D_xy = None
+        else:
+            xy_d, xyd_D_xy = _distort(xy, self.dist)
+            uv_px = xy_d * focal + centre
+            if not with_jacobian:
+                return uv_px, depth, None
         xy_D_pcam = np.zeros((len(p_world), 2, 3))
-        xy_D_pcam[:, 0, 0] = 1.0 / z
-        xy_D_pcam[:, 1, 1] = 1.0 / z
-        in_front = depth > MIN_DEPTH
-        xy_D_pcam[:, :, 2] = np.where(in_front[:, None], -xy / z[:, None], 0.0)
-        uv_D_pcam = focal[None, :, None] * (xyd_D_xy @ xy_D_pcam)
-        return uv_px, depth, uv_D_pcam @ self.R_cam_world
+        xy_D_pcam[:, 0, 0] = inv_z
+        xy_D_pcam[:, 1, 1] = inv_z
+        xy_D_pcam[:, :, 2] = -xy * (inv_z * (depth > MIN_DEPTH))[:, None]
+        uv_D_pcam = xy_D_pcam if xyd_D_xy is None else xyd_D_xy @ xy_D_pcam
+        return uv_px, depth, (focal[:, None] * uv_D_pcam) @ self.R_cam_world
+
+    @cached_property
+    def _focal_centre(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([self.fx, self.fy]), np.array([self.cx, self.cy])
+
+    @cached_property
+    def _distorted(self) -> bool:
+        return bool(np.any(self.dist != 0.0))
 
     def undistort_normalised(self, uv_px: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) px -> undistorted normalised coordinates (N, 2) = (X / Z, Y / Z).

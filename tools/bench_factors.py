@@ -7,12 +7,14 @@ contact (2 feet), joint smoothness, IMU acceleration (13), stationary contact an
 feet's sole points). A window of frames is built from a simulated clean walk and linearised
 with GTSAM (``graph.linearize``) at a fresh linearisation point every call, so every frame
 pays its forward kinematics once, as in the smoother; the time per call is divided by the
-window length. Also prints the time per term (each term's factors alone, same protocol).
+window length. The camera has lens distortion (the general projection path). Also prints
+the time per term (each term's factors alone, same protocol).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import gtsam
@@ -48,6 +50,8 @@ def build(window: int):
     weights = load_factor_weights()
     cache = FrameCache(skel)
     cam, track = rec.cameras["cam0"], rec.keypoints["cam0"]
+    # time the general projection: a lens with distortion, as real cameras have
+    cam = dataclasses.replace(cam, dist=np.array([-0.12, 0.05, 1e-4, -1e-4, 0.0]))
     names = LAYOUTS["coco17"].names
     ankle_cols = [names.index("left_ankle"), names.index("right_ankle")]
     segs = np.array([skel.joint_index(imu.segment) for imu in rec.imus.values()])

@@ -24,75 +24,45 @@ from functools import cached_property
 import numpy as np
 
 from fgposer.body.skeleton import Skeleton
-from fgposer.geometry import exp_so3_and_left_jacobian, hat
-
-_I3 = np.eye(3)
-
+from fgposer.body import _kernels
 
 @dataclass(frozen=True)
 class _Plan:
-    """Index arrays that turn the tree walk into a few batched numpy operations."""
+    """The Skeleton as flat arrays for the compiled kernels."""
 
-    euler_dof: np.ndarray  # DoF indices of Euler joints
-    euler_slot: np.ndarray  # (E, 3) DoF index per slot of each Euler joint, -1 = identity
-    euler_joint: np.ndarray  # (E,) joint index of each Euler joint
-    euler_K: np.ndarray  # (nE, 3, 3) [a]x of each Euler DoF's axis
-    euler_K2: np.ndarray  # (nE, 3, 3) [a]x^2
-    euler_used: tuple[np.ndarray, ...]  # per slot k: (E,) bool, joint has a DoF in slot k
-    euler_dof_by_slot: tuple[np.ndarray, ...]  # per slot k: DoF indices in that slot
-    exp_joint: np.ndarray  # (M,) joint index of each rotation-vector joint
-    exp_dof: np.ndarray  # (M, 3) DoF indices of each rotation-vector joint
-    exp_axes: np.ndarray  # (M, 3, 3) their component axes as columns
-    jumps: tuple[np.ndarray, ...]  # (J + 1,) ancestor pointers per pointer-jumping round
-    dof_parent: np.ndarray  # (D,) parent joint of each DoF's joint
+    parents: np.ndarray  # (J,) int64
+    offsets: np.ndarray  # (J, 3)
+    kinds: np.ndarray  # (J,) int64: 0 root, 1 Euler, 2 rotation vector
+    dof_start: np.ndarray  # (J,) int64
+    dof_count: np.ndarray  # (J,) int64
+    dof_axes: np.ndarray  # (D, 3)
+    dof_joint: np.ndarray  # (D,) int64
     moves: np.ndarray  # (J, D) float: 1 where DoF d moves bone j
+
+
+_KINDS = {"root": 0, "euler": 1, "expmap": 2}
 
 
 def _plan(skel: Skeleton) -> _Plan:
     cached = getattr(skel, "_fk_plan", None)
     if cached is not None:
         return cached
-    euler_joint, euler_slot, exp_joint, exp_dof = [], [], [], []
-    for j, kind in enumerate(skel.joint_kind):
-        dofs = list(range(skel.dof_slices[j].start, skel.dof_slices[j].stop))
-        if kind == "euler":
-            euler_joint.append(j)
-            euler_slot.append(dofs + [-1] * (3 - len(dofs)))
-        elif kind == "expmap":
-            if len(dofs) != 3:
-                raise ValueError(f"expmap joint {skel.joint_names[j]} needs 3 DoF")
-            exp_joint.append(j)
-            exp_dof.append(dofs)
-    J = skel.n_joints
-    pointer = np.append(np.where(skel.parents < 0, J, skel.parents), J)
-    jumps = []
-    while (1 << len(jumps)) < skel.depth.max() + 1:
-        jumps.append(pointer)
-        pointer = pointer[pointer]
-    euler_dof = np.array([d for s in euler_slot for d in s if d >= 0], dtype=int)
-    K = hat(skel.dof_axes[euler_dof])
-    slot_table = np.array(euler_slot, dtype=int).reshape(-1, 3)
     plan = _Plan(
-        euler_dof=euler_dof,
-        euler_slot=slot_table,
-        euler_joint=np.array(euler_joint, dtype=int),
-        euler_K=K,
-        euler_K2=K @ K,
-        euler_used=tuple(slot_table[:, k] >= 0 for k in range(3)),
-        euler_dof_by_slot=tuple(slot_table[slot_table[:, k] >= 0, k] for k in range(3)),
-        exp_joint=np.array(exp_joint, dtype=int),
-        exp_dof=np.array(exp_dof, dtype=int).reshape(-1, 3),
-        exp_axes=np.swapaxes(skel.dof_axes[np.array(exp_dof, dtype=int).reshape(-1, 3)], -1, -2),
-        jumps=tuple(jumps),
-        dof_parent=skel.parents[skel.dof_joint],
-        moves=skel.ancestor[:, skel.dof_joint].astype(float),
+        parents=np.ascontiguousarray(skel.parents, dtype=np.int64),
+        offsets=np.ascontiguousarray(skel.offsets, dtype=float),
+        kinds=np.array([_KINDS[k] for k in skel.joint_kind], dtype=np.int64),
+        dof_start=np.array([s.start for s in skel.dof_slices], dtype=np.int64),
+        dof_count=np.array([s.stop - s.start for s in skel.dof_slices], dtype=np.int64),
+        dof_axes=np.ascontiguousarray(skel.dof_axes, dtype=float),
+        dof_joint=np.ascontiguousarray(skel.dof_joint, dtype=np.int64),
+        moves=np.ascontiguousarray(skel.ancestor[:, skel.dof_joint], dtype=float),
     )
     object.__setattr__(skel, "_fk_plan", plan)
     return plan
 
 
 @dataclass(frozen=True, eq=False)
-class Pose:  # frozen, but cached_property may fill its __dict__
+class Pose:
     """The result of forward kinematics for one frame (or a batch).
 
     Attributes:
@@ -129,29 +99,14 @@ class Pose:  # frozen, but cached_property may fill its __dict__
         return p, *self._point_jacobians(p, np.asarray(segments, dtype=int))
 
     def _point_jacobians(self, p: np.ndarray, segments: np.ndarray):
-        R_root = self.T_world_pelvis[:3, :3]
-        t_root = self.T_world_pelvis[:3, 3]
-        p_D_root = np.empty((len(p), 3, 6))
-        p_D_root[:, :, :3] = -hat(p - t_root) @ R_root
-        p_D_root[:, :, 3:] = R_root
-        # omega_d x (p - p_j(d)) = -[p]_x omega_d - omega_d x p_j(d): one matrix product
-        p_D_q = -(hat(p) @ self._axes_T) - self._axis_moment_T
-        p_D_q *= self._moves[segments][:, None, :]
+        plan = _plan(self.skeleton)
+        n, D = len(p), self.skeleton.n_dof
+        p_D_root, p_D_q = np.empty((n, 3, 6)), np.empty((n, 3, D))
+        _kernels.point_jacobians(np.ascontiguousarray(p),
+                                 np.ascontiguousarray(segments, dtype=np.int64),
+                                 np.ascontiguousarray(self.T_world_pelvis), self.dof_axis_world,
+                                 self.p_world_joint[plan.dof_joint], plan.moves, p_D_root, p_D_q)
         return p_D_root, p_D_q
-
-    @cached_property
-    def _axes_T(self) -> np.ndarray:
-        return np.ascontiguousarray(self.dof_axis_world.T)  # (3, D)
-
-    @cached_property
-    def _axis_moment_T(self) -> np.ndarray:
-        """(3, D): omega_d x p_joint(d), the moment part of each DoF's screw."""
-        p_joint = self.p_world_joint[self.skeleton.dof_joint]
-        return -(hat(p_joint) @ self.dof_axis_world[:, :, None])[:, :, 0].T
-
-    @property
-    def _moves(self) -> np.ndarray:
-        return _plan(self.skeleton).moves
 
     def joint_jacobians(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Joint positions (J, 3) and their Jacobians (J, 3, 6), (J, 3, D)."""
@@ -172,8 +127,8 @@ class Pose:  # frozen, but cached_property may fill its __dict__
         Rt = np.swapaxes(R, -1, -2)
         theta_D_root = np.zeros((len(segments), 3, 6))
         theta_D_root[:, :, :3] = Rt @ self.T_world_pelvis[:3, :3]
-        theta_D_q = Rt @ self._axes_T
-        theta_D_q *= self._moves[segments][:, None, :]
+        theta_D_q = Rt @ self.dof_axis_world.T
+        theta_D_q *= _plan(self.skeleton).moves[segments][:, None, :]
         return R, theta_D_root, theta_D_q
 
     @cached_property
@@ -184,52 +139,6 @@ class Pose:  # frozen, but cached_property may fill its __dict__
             segments, offsets = self.skeleton.sole_points(side)
             out[side] = float(self.points_world(segments, offsets)[..., 2].min())
         return out
-
-
-def local_rotations(skel: Skeleton, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Joint rotations parent -> bone and each DoF's axis in the parent bone frame.
-
-    Args:
-        q: (..., D) joint angles, rad.
-    Returns:
-        R_parent_joint (..., J, 3, 3) (identity for the root) and axis_parent (..., D, 3).
-    """
-    plan = _plan(skel)
-    q = np.asarray(q, dtype=float)
-    batch = q.shape[:-1]
-    J, D = skel.n_joints, skel.n_dof
-    R_local = np.empty(batch + (J, 3, 3))
-    R_local[..., 0, :, :] = _I3
-    axis_parent = np.empty(batch + (D, 3))
-
-    if len(plan.euler_joint):
-        # one elementary rotation per Euler DoF (Rodrigues with the precomputed [a]x and
-        # [a]x^2), padded to 3 slots per joint with identities
-        angle = q[..., plan.euler_dof, None, None]
-        slots = np.empty(batch + (D + 1, 3, 3))
-        slots[..., -1, :, :] = _I3
-        slots[..., plan.euler_dof, :, :] = (
-            _I3 + np.sin(angle) * plan.euler_K + (1.0 - np.cos(angle)) * plan.euler_K2
-        )
-        S = slots[..., plan.euler_slot, :, :]  # (..., E, 3, 3, 3); slot -1 reads the identity
-        P1 = S[..., 0, :, :]
-        P2 = P1 @ S[..., 1, :, :]
-        R_local[..., plan.euler_joint, :, :] = P2 @ S[..., 2, :, :]
-        # the axis of slot k turns with the slots before it
-        axis_parent[..., plan.euler_dof_by_slot[0], :] = skel.dof_axes[plan.euler_dof_by_slot[0]]
-        for k, prefix in ((1, P1), (2, P2)):
-            used = plan.euler_used[k]
-            axis_parent[..., plan.euler_dof_by_slot[k], :] = (
-                prefix[..., used, :, :] @ skel.dof_axes[plan.euler_dof_by_slot[k], :, None]
-            )[..., 0]
-    if len(plan.exp_joint):
-        A = plan.exp_axes  # (M, 3, 3), columns = the components' axes
-        rotvec = (A @ q[..., plan.exp_dof, None])[..., 0]
-        R_exp, J_left = exp_so3_and_left_jacobian(rotvec)
-        R_local[..., plan.exp_joint, :, :] = R_exp
-        # Exp(r + dr) = Exp(J_l(r) dr) Exp(r): DoF k turns the bone about J_l(r) A e_k
-        axis_parent[..., plan.exp_dof, :] = np.swapaxes(J_left @ A, -1, -2)
-    return R_local, axis_parent
 
 
 def forward_kinematics(skel: Skeleton, T_world_pelvis: np.ndarray, q: np.ndarray) -> Pose:
@@ -244,27 +153,19 @@ def forward_kinematics(skel: Skeleton, T_world_pelvis: np.ndarray, q: np.ndarray
     if T.shape[-2:] != (4, 4) or q.shape[-1:] != (skel.n_dof,):
         raise ValueError(f"forward_kinematics: expected T_world_pelvis (..., 4, 4) and q "
                          f"(..., {skel.n_dof}), got {T.shape} and {q.shape}")
-    batch = np.broadcast_shapes(T.shape[:-2], q.shape[:-1])
-    if batch:  # one frame (the solver's case) needs no broadcasting
-        T = np.broadcast_to(T, batch + (4, 4))
-        q = np.broadcast_to(q, batch + (skel.n_dof,))
-    R_local, axis_parent = local_rotations(skel, q)
-
-    # Chain the transforms T_parent_joint = [R_local, offset] by pointer jumping: after k
-    # rounds every joint holds the product over its 2^k nearest ancestors, so
-    # ceil(log2(depth + 1)) batched matrix products give every T_world_joint.
     plan = _plan(skel)
-    J = skel.n_joints
-    chain = np.zeros(batch + (J + 1, 4, 4))  # index J is an identity the root points to
-    chain[..., :J, :3, :3] = R_local
-    chain[..., :J, :3, 3] = skel.offsets
-    chain[..., :, 3, 3] = 1.0
-    chain[..., J, :3, :3] = _I3
-    chain[..., 0, :, :] = T @ chain[..., 0, :, :]
-    for pointer in plan.jumps:
-        chain = chain[..., pointer, :, :] @ chain
-    R = chain[..., :J, :3, :3]
-    p = chain[..., :J, :3, 3]
-    # DoF d's axis lives in the parent bone frame of its joint
-    dof_axis_world = (R[..., plan.dof_parent, :, :] @ axis_parent[..., None])[..., 0]
-    return Pose(skel, T, R, p, dof_axis_world)
+    J, D = skel.n_joints, skel.n_dof
+    batch = np.broadcast_shapes(T.shape[:-2], q.shape[:-1])
+    args = (plan.parents, plan.offsets, plan.kinds, plan.dof_start, plan.dof_count,
+            plan.dof_axes)
+    if not batch:  # one frame: the solver's case
+        R, p, axes = np.empty((J, 3, 3)), np.empty((J, 3)), np.empty((D, 3))
+        _kernels.fk_frame(np.ascontiguousarray(T), np.ascontiguousarray(q), *args, R, p, axes)
+        return Pose(skel, T, R, p, axes)
+    F = int(np.prod(batch))
+    Tf = np.ascontiguousarray(np.broadcast_to(T, batch + (4, 4)).reshape(F, 4, 4))
+    qf = np.ascontiguousarray(np.broadcast_to(q, batch + (D,)).reshape(F, D))
+    R, p, axes = np.empty((F, J, 3, 3)), np.empty((F, J, 3)), np.empty((F, D, 3))
+    _kernels.fk_batch(Tf, qf, *args, R, p, axes)
+    return Pose(skel, Tf.reshape(batch + (4, 4)), R.reshape(batch + (J, 3, 3)),
+                p.reshape(batch + (J, 3)), axes.reshape(batch + (D, 3)))

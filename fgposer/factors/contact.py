@@ -14,7 +14,6 @@ import gtsam
 import numpy as np
 
 from fgposer.body import Pose
-from fgposer.camera import ray_plane_z
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
 from fgposer.factors.robust import cauchy_k, cauchy_rows
@@ -41,17 +40,27 @@ def contact_residual(ankle, origin_world: np.ndarray, dir_world: np.ndarray,
     Args:
         ankle: (p (G, 3), p_D_root (G, 3, 6), p_D_q (G, 3, D)) model ankles and Jacobians.
         origin_world: (3,) camera centre; dir_world: (G, 3) the ankle keypoints' rays.
+        min_abs_dir_z: rays with |dir_z| / |dir| below this count as parallel to the floor.
     Returns:
         r (G, 2) m, r_D_root (G, 2, 6), r_D_q (G, 2, D), valid (G,) (rows where the ray
         runs nearly parallel to the floor or the cut lies behind the camera are zero).
+
+    The cut is cut(h) = o + (h - o_z) / d_z d, so cut_xy moves with h along the constant
+    slope d_xy / d_z: r = p_xy - cut_xy(p_z), dr/dx = dp_xy/dx - slope dp_z/dx.
     """
     p, p_D_root, p_D_q = ankle
-    cut, cut_D_h, valid = ray_plane_z(origin_world, dir_world, p[:, 2], min_abs_dir_z)
-    r = np.where(valid[:, None], p[:, :2] - cut[:, :2], 0.0)
-    # d r / d x = d p_xy / d x - (d cut_xy / d h) (d p_z / d x)
-    lever = cut_D_h[:, :2, None] * valid[:, None, None]
-    r_D_root = (p_D_root[:, :2] - lever * p_D_root[:, 2:3]) * valid[:, None, None]
-    r_D_q = (p_D_q[:, :2] - lever * p_D_q[:, 2:3]) * valid[:, None, None]
+    dir_world = np.asarray(dir_world, dtype=float)
+    d_z = dir_world[:, 2]
+    parallel = np.abs(d_z) < min_abs_dir_z * np.linalg.norm(dir_world, axis=1)
+    safe_z = np.where(parallel, 1.0, d_z)
+    slope = dir_world[:, :2] / safe_z[:, None]  # (G, 2)
+    rise = p[:, 2] - origin_world[2]
+    valid = ~parallel & (rise / safe_z > 0.0)  # the cut in front of the camera
+    keep = valid[:, None].astype(float)
+    r = (p[:, :2] - origin_world[:2] - rise[:, None] * slope) * keep
+    lever = slope[:, :, None] * keep[:, :, None]
+    r_D_root = (p_D_root[:, :2] - lever * p_D_root[:, 2:3]) * keep[:, :, None]
+    r_D_q = (p_D_q[:, :2] - lever * p_D_q[:, 2:3]) * keep[:, :, None]
     return r, r_D_root, r_D_q, valid
 
 

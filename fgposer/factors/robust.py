@@ -41,7 +41,7 @@ def cauchy_rows(e: np.ndarray, k: float, jacobians: list[np.ndarray] | None = No
         (rows (M, d), jacobians or None): for linearisation sqrt(w) e and sqrt(w) J; for the
         error a residual with |row|^2 / 2 = rho(|e|) (same direction as e).
     """
-    sq = np.einsum("md,md->m", e, e)
+    sq = (e * e).sum(axis=1)
     if jacobians is not None:
         sqrt_w = 1.0 / np.sqrt(1.0 + sq / (k * k))
         return e * sqrt_w[:, None], [J * sqrt_w[:, None, None] for J in jacobians]

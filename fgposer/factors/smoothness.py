@@ -9,7 +9,6 @@ import gtsam
 import numpy as np
 
 from fgposer.factors import Q
-from fgposer.factors.frame import custom_factor
 from fgposer.factors.weights import SmoothnessWeights
 
 
@@ -20,18 +19,20 @@ def smoothness_residual(q_prev: np.ndarray, q: np.ndarray, q_next: np.ndarray, d
 
 
 def smoothness_factor(t: int, n_dof: int, dt_s: float,
-                      weights: SmoothnessWeights) -> gtsam.CustomFactor | None:
-    """A factor on Q(t-1), Q(t), Q(t+1); None when switched off."""
+                      weights: SmoothnessWeights) -> gtsam.NonlinearFactor | None:
+    """A factor on Q(t-1), Q(t), Q(t+1); None when switched off.
+
+    The residual is linear in q, so the factor is GTSAM's LinearContainerFactor around
+    q = 0 (exact, and no Python callback on the solver's hot path).
+    """
     if not weights.enabled or weights.sigma_rad_s2 <= 0:
         return None
     inv_sigma = 1.0 / weights.sigma_rad_s2
-    eye = np.eye(n_dof)
-
-    def evaluate(values: gtsam.Values, linearize: bool):
-        r, scales = smoothness_residual(values.atVector(Q(t - 1)), values.atVector(Q(t)),
-                                        values.atVector(Q(t + 1)), dt_s)
-        J = [inv_sigma * s * eye for s in scales] if linearize else None
-        return inv_sigma * r, J
-
-    return custom_factor([Q(t - 1), Q(t), Q(t + 1)], [n_dof] * 3, n_dof, evaluate,
-                         "smoothness")
+    _, scales = smoothness_residual(np.zeros(n_dof), np.zeros(n_dof), np.zeros(n_dof), dt_s)
+    blocks = [inv_sigma * s * np.eye(n_dof) for s in scales]
+    linear = gtsam.JacobianFactor(Q(t - 1), blocks[0], Q(t), blocks[1], Q(t + 1), blocks[2],
+                                  np.zeros(n_dof), gtsam.noiseModel.Unit.Create(n_dof))
+    origin = gtsam.Values()
+    for f in (t - 1, t, t + 1):
+        origin.insert(Q(f), np.zeros(n_dof))
+    return gtsam.LinearContainerFactor(linear, origin)

@@ -23,8 +23,9 @@ from functools import cached_property
 
 import numpy as np
 
-from fgposer.body.skeleton import Skeleton
 from fgposer.body import _kernels
+from fgposer.body.skeleton import Skeleton
+
 
 @dataclass(frozen=True)
 class _Plan:

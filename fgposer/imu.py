@@ -16,10 +16,16 @@ from fgposer.config import config_path, load_toml
 
 @dataclass(frozen=True)
 class SensorLayout:
-    """Sensor name -> canonical segment (joint) name, in the file's order."""
+    """Sensor name -> canonical segment (joint) name, in the file's order.
+
+    ``reference`` names the sensor strapped with its axes along its bone's axes (x forward,
+    y left, z up in the T-pose), e.g. the pelvis sensor on the sacrum: the T-pose calibration
+    takes the subject's heading in the IMU world from it (every other mounting is free).
+    """
 
     name: str
     segments: dict[str, str]
+    reference: str | None = None
 
     def __len__(self) -> int:
         return len(self.segments)
@@ -30,7 +36,8 @@ class SensorLayout:
         if unknown:
             raise ValueError(f"layout {self.name}: no sensor(s) {sorted(unknown)}")
         kept = {s: seg for s, seg in self.segments.items() if s not in sensors}
-        return SensorLayout(f"{self.name}-minus-{len(sensors)}", kept)
+        reference = self.reference if self.reference in kept else None
+        return SensorLayout(f"{self.name}-minus-{len(sensors)}", kept, reference)
 
 
 def load_sensor_layout(name_or_path: str | Path) -> SensorLayout:
@@ -56,4 +63,8 @@ def load_sensor_layout(name_or_path: str | Path) -> SensorLayout:
             raise ValueError(f"{path}: [[sensor]] {name!r}: {err}") from None
     if len(set(segments.values())) != len(segments):
         raise ValueError(f"{path}: two sensors on one segment; expected one sensor per segment")
-    return SensorLayout(str(doc.get("name", path.stem)), segments)
+    reference = doc.get("reference")
+    if reference is not None and reference not in segments:
+        raise ValueError(f"{path}: reference = {reference!r} is not one of the sensors "
+                         f"{list(segments)}")
+    return SensorLayout(str(doc.get("name", path.stem)), segments, reference)

@@ -1,5 +1,7 @@
 """IMU simulator: exact noiseless model, double integration, rest reading, noise statistics."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -28,7 +30,8 @@ def skel() -> Skeleton:
 
 @pytest.fixture(scope="module")
 def layout():
-    return load_sensor_layout("totalcapture13")
+    # every mounting random (the reference sensor's nominal mounting is tested on its own)
+    return dataclasses.replace(load_sensor_layout("totalcapture13"), reference=None)
 
 
 @pytest.fixture(scope="module")
@@ -283,3 +286,15 @@ def test_random_rotation_is_uniform():
     # Haar measure: E[R] = 0 and E[trace R] = 0
     assert np.abs(R.mean(axis=0)).max() < 0.05
     assert abs(np.trace(R, axis1=1, axis2=2).mean()) < 0.1
+
+
+def test_reference_sensor_is_strapped_along_its_bone(skel, realistic):
+    layout = load_sensor_layout("totalcapture13")
+    assert layout.reference == "pelvis"
+    motion = moving_motion(skel, duration_s=2.0)
+    angles = []
+    for seed in range(20):
+        _, truth = simulate_imus(motion, layout, realistic, np.random.default_rng(seed))
+        angles.append(np.linalg.norm(log_so3(truth.R_bone_sensor["pelvis"])))
+    jitter = np.deg2rad(realistic.reference_mounting_jitter_deg)
+    assert np.sqrt(np.mean(np.square(angles)) / 3) == pytest.approx(jitter, rel=0.3)

@@ -227,6 +227,11 @@ def simulate_imus(
     R_world_imuworld = rotation_z(heading_offset)
     placements = [sensor_placement(skel, layout.segments[s], rng) for s in names]
     R_bone_sensor = np.stack([R for R, _ in placements])  # (S, 3, 3)
+    if layout.reference is not None:
+        # the reference sensor is strapped with its axes along its bone's, up to a small
+        # misalignment: it fixes the subject's heading in the IMU world at calibration
+        jitter = np.deg2rad(noise.reference_mounting_jitter_deg) * rng.normal(size=3)
+        R_bone_sensor[names.index(layout.reference)] = exp_so3(jitter)
     p_bone_sensor = np.stack([p for _, p in placements])  # (S, 3)
     segments = np.array([skel.joint_index(layout.segments[s]) for s in names], dtype=int)
 

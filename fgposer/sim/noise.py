@@ -31,6 +31,9 @@ class ImuNoise:
     disturbance_magnitude_deg: float = 0.0
     # Shared heading offset between the IMU system's world and ours: uniform in +-max (deg).
     heading_offset_max_deg: float = 180.0
+    # The layout's reference sensor is strapped along its bone's axes within this (deg, 1
+    # sigma per axis); every other sensor's mounting is uniformly random.
+    reference_mounting_jitter_deg: float = 0.0
     # Accelerometer: white noise (m/s^2, 1 sigma per axis per sample) and a constant bias per
     # sensor and axis (m/s^2, 1 sigma).
     acc_noise_m_s2: float = 0.0

@@ -158,6 +158,77 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress(label: str):
+    from tqdm import tqdm
+
+    bar = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=label, unit="frame", file=sys.stderr,
+                       dynamic_ncols=True, leave=True)
+        bar.update(done - bar.n)
+        if done == total:
+            bar.close()
+
+    return update
+
+
+def _metrics_table(rows: list[dict]) -> str:
+    lines = [f"{'method':12s} {'global MPJPE cm':>16s} {'smoothed':>9s} {'orient. deg':>12s} "
+             f"{'ms/frame':>9s} {'p95':>6s}"]
+    for r in rows:
+        online = r.get("online", {})
+        smoothed = r.get("smoothed", {})
+        lines.append(
+            f"{r['method']:12s} {online.get('global_mpjpe_cm', float('nan')):16.1f} "
+            f"{smoothed.get('global_mpjpe_cm', float('nan')):9.1f} "
+            f"{online.get('orientation_error_deg', float('nan')):12.2f} "
+            f"{r['speed']['ms_per_frame_median']:9.2f} {r['speed']['ms_per_frame_p95']:6.2f}")
+    return "\n".join(lines)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from fgposer.estimator.methods import load_method
+    from fgposer.estimator.results import write_estimate
+    from fgposer.estimator.run import Estimator
+    from fgposer.recording import load_recording
+
+    rec = load_recording(args.directory)
+    method = load_method(args.method, config=args.config, lag=args.lag)
+    offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
+    estimator = Estimator(rec, method, clock_offset_s=offset)
+    calib = estimator.calibration
+    print(f"calibrated: T-pose {calib.tpose_window_s[0]:.2f}-{calib.tpose_window_s[1]:.2f} s, "
+          f"clock offset {1e3 * calib.clock_offset_s:.1f} ms "
+          f"({calib.report.get('sync_method', 'n/a')})", file=sys.stderr)
+    for warning in calib.report.get("warnings", []):
+        print(f"warning: {warning}", file=sys.stderr)
+    est = estimator.run(_progress(method.name))
+    doc = write_estimate(est, rec, args.output)
+    print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
+    if "online" in doc:
+        print(_metrics_table([doc]))
+    flagged = int((est.flags != 0).sum())
+    if flagged:
+        print(f"{flagged} frames flagged (see {args.output}/frames.csv)")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from fgposer.demo import run_demo
+
+    print(f"fgposer demo: a {args.duration:.0f} s procedural walk, 13 IMUs and one camera, "
+          f"realistic noise, seed {args.seed}; writing to {args.output}/", file=sys.stderr)
+    rows = run_demo(args.output, duration_s=args.duration, seed=args.seed,
+                    progress=_progress)
+    print(_metrics_table(rows))
+    print(f"outputs in {args.output}/ (recording/, and per method poses, frames.csv, "
+          f"metrics.json)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fgposer",
@@ -194,6 +265,25 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("-o", "--output", required=True, metavar="DIR")
     sim.add_argument("--overwrite", action="store_true")
     sim.set_defaults(func=_cmd_simulate)
+
+    run = sub.add_parser("run", help="estimate the poses of a recording")
+    run.add_argument("directory", metavar="DIR", help="a recording directory")
+    run.add_argument("--method", default="fixed-lag",
+                     help="imu-only, no-contact, full-w1, full, fixed-lag (default) or a "
+                          "method TOML")
+    run.add_argument("--lag", type=int, metavar="L", help="window length in frames")
+    run.add_argument("--config", metavar="PATH", help="weights TOML (e.g. from fgposer tune)")
+    run.add_argument("--clock-offset-ms", type=float, metavar="MS",
+                     help="IMU clock minus camera clock, instead of the foot-stamp estimate")
+    run.add_argument("-o", "--output", required=True, metavar="OUT")
+    run.set_defaults(func=_cmd_run)
+
+    demo = sub.add_parser("demo", help="simulate a walk and compare the methods on it")
+    demo.add_argument("-o", "--output", default="fgposer-demo", metavar="DIR",
+                      help="output folder (default ./fgposer-demo)")
+    demo.add_argument("--duration", type=float, default=60.0, metavar="S")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.set_defaults(func=_cmd_demo)
 
     inspect = sub.add_parser("inspect", help="summarise a recording directory")
     inspect.add_argument("directory", metavar="DIR")

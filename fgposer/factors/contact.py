@@ -58,6 +58,8 @@ def contact_residual(ankle, origin_world: np.ndarray, dir_world: np.ndarray,
     valid = ~parallel & (rise / safe_z > 0.0)  # the cut in front of the camera
     keep = valid[:, None].astype(float)
     r = (p[:, :2] - origin_world[:2] - rise[:, None] * slope) * keep
+    if p_D_root is None:  # an error evaluation: no Jacobians
+        return r, None, None, valid
     lever = slope[:, :, None] * keep[:, :, None]
     r_D_root = (p_D_root[:, :2] - lever * p_D_root[:, 2:3]) * keep[:, :, None]
     r_D_q = (p_D_q[:, :2] - lever * p_D_q[:, 2:3]) * keep[:, :, None]
@@ -92,7 +94,7 @@ def contact_factor(cache: FrameCache, t: int, origin_world: np.ndarray,
     cache.register(t, name, ankles, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        _, p, p_D_root, p_D_q = cache.points(values, t, name, ankles, offsets)
+        _, p, p_D_root, p_D_q = cache.points(values, t, name, ankles, offsets, linearize)
         r, r_D_root, r_D_q, _ = contact_residual((p, p_D_root, p_D_q), origin, dirs, min_dir_z)
         e = r * inv_sigma
         J = [r_D_root * inv_sigma[:, :, None], r_D_q * inv_sigma[:, :, None]] if linearize \

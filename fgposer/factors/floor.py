@@ -15,6 +15,8 @@ from fgposer.factors.weights import FloorWeights
 def floor_residual(points):
     """r (N, 1) m = p_z, and [r_D_root (N, 1, 6), r_D_q (N, 1, D)]."""
     p, p_D_root, p_D_q = points
+    if p_D_root is None:
+        return p[:, 2:3], None
     return p[:, 2:3], [p_D_root[:, 2:3], p_D_q[:, 2:3]]
 
 
@@ -34,7 +36,7 @@ def floor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.nd
     cache.register(t, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        r, jac = floor_residual(cache.points(values, t, name, segments, offsets)[1:])
+        r, jac = floor_residual(cache.points(values, t, name, segments, offsets, linearize)[1:])
         rows, J = cauchy_rows(r * scale, weights.cauchy_k,
                               [j * scale[:, :, None] for j in jac] if linearize else None)
         return rows.ravel(), ([j.reshape(n, -1) for j in J] if linearize else None)

@@ -75,8 +75,9 @@ class FrameCache:
         return union
 
     def points(self, values: gtsam.Values, t: int, name: str, segments: np.ndarray,
-               offsets: np.ndarray) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray]:
-        """Pose and the world points ``name`` with their Jacobians (p, p_D_root, p_D_q).
+               offsets: np.ndarray, jacobians: bool = True):
+        """Pose and the world points ``name`` with their Jacobians (p, p_D_root, p_D_q);
+        without ``jacobians`` the two Jacobians are None (an error evaluation).
 
         ``name`` identifies the point set (its segments and offsets must not change).
         """
@@ -85,6 +86,11 @@ class FrameCache:
         key, T, q = self._key(values, t)
         pose = self._pose(key, T, q)
         segments_all, offsets_all, slices = self._union(t)
+        if not jacobians:
+            cached = self._points.get(key)
+            if cached is not None and name in cached[3]:
+                return pose, cached[0][slices[name]], None, None
+            return pose, pose.points_world(segments, offsets), None, None
         cached = self._points.get(key)
         if cached is None or name not in cached[3]:
             cached = (*pose.point_jacobians(segments_all, offsets_all), slices)

@@ -31,6 +31,8 @@ def imu_acceleration_residual(points_prev, points, points_next, acc_world_m_s2: 
     """
     inv = 1.0 / (dt_s * dt_s)
     r = (points_next[0] - 2.0 * points[0] + points_prev[0]) * inv - acc_world_m_s2
+    if points[1] is None:  # an error evaluation: no Jacobians
+        return r, None
     jac = []
     for pts, s in ((points_prev, inv), (points, -2.0 * inv), (points_next, inv)):
         jac += [s * pts[1], s * pts[2]]
@@ -62,7 +64,8 @@ def imu_acceleration_factor(cache: FrameCache, t: int, segments: np.ndarray,
         cache.register(f, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        pts = [cache.points(values, f, name, segments, offsets)[1:] for f in (t - 1, t, t + 1)]
+        pts = [cache.points(values, f, name, segments, offsets, linearize)[1:]
+               for f in (t - 1, t, t + 1)]
         r, jac = imu_acceleration_residual(*pts, acc, dt_s)
         rows, J = cauchy_rows(r * inv_sigma, weights.cauchy_k,
                               [j * inv_sigma for j in jac] if linearize else None)

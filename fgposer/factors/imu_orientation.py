@@ -37,7 +37,8 @@ def _half_angle_vector(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return w, v
 
 
-def orientation_residual(pose: Pose, segments: np.ndarray, R_world_bone_meas: np.ndarray):
+def orientation_residual(pose: Pose, segments: np.ndarray, R_world_bone_meas: np.ndarray,
+                         jacobians: bool = True):
     """Chordal orientation residuals of the bones ``segments`` (N,) against measured world
     orientations (N, 3, 3).
 
@@ -45,8 +46,13 @@ def orientation_residual(pose: Pose, segments: np.ndarray, R_world_bone_meas: np
     r = 2 sqrt(2) v: |r| = 2 sqrt(2) sin(theta / 2) = |R_meas - R|_F, along M's axis. A right
     perturbation R Exp(d) turns (w, v) by (1, d / 2), so dr/dd = sqrt(2) (w I + [v]x).
 
-    Returns r (N, 3) (dimensionless), r_D_root (N, 3, 6) and r_D_q (N, 3, D).
+    Returns r (N, 3) (dimensionless), r_D_root (N, 3, 6) and r_D_q (N, 3, D) (None without
+    ``jacobians``).
     """
+    if not jacobians:
+        R = pose.R_world_joint[segments]
+        _, v = _half_angle_vector(np.swapaxes(R_world_bone_meas, -1, -2) @ R)
+        return 2.0 * np.sqrt(2.0) * v, None, None
     R, theta_D_root, theta_D_q = pose.rotation_jacobians(segments)
     w, v = _half_angle_vector(np.swapaxes(R_world_bone_meas, -1, -2) @ R)
     r_D_theta = np.sqrt(2.0) * (w[:, None, None] * np.eye(3) + hat(v))
@@ -74,7 +80,7 @@ def orientation_factor(cache: FrameCache, t: int, segments: np.ndarray,
 
     def evaluate(values: gtsam.Values, linearize: bool):
         pose = cache.pose(values, t)
-        r, r_D_root, r_D_q = orientation_residual(pose, segments, R_meas)
+        r, r_D_root, r_D_q = orientation_residual(pose, segments, R_meas, linearize)
         J = root_and_q(whiten * r_D_root, whiten * r_D_q) if linearize else None
         return whiten * r.ravel(), J
 

@@ -36,11 +36,12 @@ def rom_factor(t: int, rom_rad: np.ndarray, weights: RomWeights) -> gtsam.Custom
     inv_sigma = k / np.deg2rad(weights.scale_deg)
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        q = values.atVector(Q(t))
-        v, dv = rom_residual(q, rom)
+        v, dv = rom_residual(values.atVector(Q(t)), rom)
         e = (inv_sigma * v)[:, None]
-        J = [(inv_sigma * np.diag(dv))[:, None, :]] if linearize else None
-        rows, J = cauchy_rows(e, k, J)
-        return rows.ravel(), ([J[0].reshape(D, D)] if linearize else None)
+        if not linearize:
+            return cauchy_rows(e, k)[0].ravel(), None
+        # one scalar measurement per DoF: cauchy_rows' sqrt(w) scaling of a diagonal Jacobian
+        sqrt_w = 1.0 / np.sqrt(1.0 + (e[:, 0] / k) ** 2)
+        return e[:, 0] * sqrt_w, [np.diag(inv_sigma * dv * sqrt_w)]
 
     return custom_factor([Q(t)], [D], D, evaluate, "range of motion")

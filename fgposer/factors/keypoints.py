@@ -45,6 +45,10 @@ def keypoint_residual(points, camera: Camera, uv_meas_px: np.ndarray):
         at or behind the camera plane are zero: nothing there to compare).
     """
     p, p_D_root, p_D_q = points
+    if p_D_root is None:  # an error evaluation: no Jacobians
+        uv, depth = camera.project(p)
+        in_front = depth > MIN_DEPTH
+        return np.where(in_front[:, None], uv - uv_meas_px, 0.0), None, None, in_front
     uv, depth, uv_D_p = camera.project_with_jacobian(p)
     in_front = depth > MIN_DEPTH
     r = np.where(in_front[:, None], uv - uv_meas_px, 0.0)
@@ -83,8 +87,8 @@ def keypoint_factor(cache: FrameCache, t: int, camera: Camera, layout: str,
     cache.register(t, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        _, p, p_D_root, p_D_q = cache.points(values, t, name, segments, offsets)
-        points = (p[idx], p_D_root[idx], p_D_q[idx])
+        _, p, p_D_root, p_D_q = cache.points(values, t, name, segments, offsets, linearize)
+        points = (p[idx], p_D_root[idx], p_D_q[idx]) if linearize else (p[idx], None, None)
         r, r_D_root, r_D_q, _ = keypoint_residual(points, camera, uv_target)
         e = r * inv_sigma
         J = [r_D_root * inv_sigma[:, :, None], r_D_q * inv_sigma[:, :, None]] if linearize \

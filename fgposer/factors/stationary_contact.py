@@ -13,7 +13,10 @@ from fgposer.factors.weights import StationaryContactWeights
 
 
 def stationary_residual(points_prev, points):
-    """r (N, 3) m = p[t] - p[t-1], and [r_D_root(t-1), r_D_q(t-1), r_D_root(t), r_D_q(t)]."""
+    """r (N, 3) m = p[t] - p[t-1], and [r_D_root(t-1), r_D_q(t-1), r_D_root(t), r_D_q(t)]
+    (None when the points come without Jacobians)."""
+    if points[1] is None:
+        return points[0] - points_prev[0], None
     return points[0] - points_prev[0], [-points_prev[1], -points_prev[2], points[1], points[2]]
 
 
@@ -36,7 +39,8 @@ def stationary_contact_factor(cache: FrameCache, t: int, segments: np.ndarray,
         cache.register(f, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        pts = [cache.points(values, f, name, segments, offsets)[1:] for f in (t - 1, t)]
+        pts = [cache.points(values, f, name, segments, offsets, linearize)[1:]
+               for f in (t - 1, t)]
         r, jac = stationary_residual(*pts)
         rows, J = cauchy_rows(r * scale, weights.cauchy_k,
                               [j * scale[:, :, None] for j in jac] if linearize else None)

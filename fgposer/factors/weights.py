@@ -65,7 +65,7 @@ class SmoothnessWeights:
     """Joint-angle second difference (q[t+1] - 2 q[t] + q[t-1]) / dt^2 ~ N(0, sigma^2)."""
 
     enabled: bool = True
-    sigma_rad_s2: float = 100.0
+    sigma_rad_s2: float = 400.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,7 @@ class ImuAccelerationWeights:
     enabled: bool = True
     sigma_m_s2: float = 2.0
     cauchy_k: float = 2.0
+    trunk_only: bool = True  # only the pelvis and spine sensors (see estimator.problem)
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,26 @@ class FloorWeights:
 
 
 @dataclass(frozen=True)
+class AnchorWeights:
+    """IMU-only reference: the contact foot's sole point held at the previous estimate."""
+
+    enabled: bool = False
+    sigma_m: float = 0.005
+    cauchy_k: float = 3.0
+
+
+@dataclass(frozen=True)
+class PriorWeights:
+    """Weak regularisers that keep every solve well posed (not cost terms of the paper):
+    each frame's root and joint angles near the prediction (per-frame backend), and the
+    root's frame-to-frame motion (fixed-lag backend)."""
+
+    root_sigma_rad: float = 1.0
+    root_sigma_m: float = 1.0
+    angles_sigma_rad: float = 1.0
+
+
+@dataclass(frozen=True)
 class FactorWeights:
     orientation: OrientationWeights = field(default_factory=OrientationWeights)
     rom: RomWeights = field(default_factory=RomWeights)
@@ -106,6 +127,8 @@ class FactorWeights:
     stationary_contact: StationaryContactWeights = field(
         default_factory=StationaryContactWeights)
     floor: FloorWeights = field(default_factory=FloorWeights)
+    anchor: AnchorWeights = field(default_factory=AnchorWeights)
+    prior: PriorWeights = field(default_factory=PriorWeights)
 
 
 def _section(cls, table: dict, where: str):

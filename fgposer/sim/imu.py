@@ -49,7 +49,7 @@ import numpy as np
 
 from fgposer.body import Skeleton
 from fgposer.geometry import exp_so3, log_so3, matrix_to_quat_wxyz, quat_wxyz_to_matrix
-from fgposer.imu import SensorLayout
+from fgposer.imu import _LIMB, _TIP_LANDMARK, _TRUNK, _TRUNK_JITTER_M, SensorLayout
 from fgposer.recording import ImuStream
 from fgposer.sim.motion import Motion
 from fgposer.sim.noise import ImuNoise
@@ -62,41 +62,6 @@ G_WORLD_M_S2 = np.array([0.0, 0.0, -GRAVITY_M_S2])
 # Relative rate mismatch below which the motion's frames are used as IMU samples directly.
 _RATE_TOLERANCE = 1e-6
 
-# --------------------------------------------------------------------------- placement
-# Where a sensor sits on each bone, for the left side and the midline, in the bone frame at
-# rest (x forward, y left, z up; T-pose with arms along +-y, palms down). The right side is
-# the mirror image (y -> -y). Each entry: (nominal outward surface normal, distance from the
-# bone axis (min, max) in m, azimuth jitter about the bone axis in deg).
-#
-# Limb sensors sit halfway to the child joint (or, for hand and toes, which have none, to the
-# landmark at their tip), 4-6 cm from the bone axis on the surface where straps usually go:
-# upper arm lateral (up in the T-pose), forearm dorsal (up, palm down), thigh lateral, shank
-# front (the tibia's flat anteromedial face lies within the jitter), foot dorsum; hand, toes
-# and foot are thin, so their distance is smaller.
-_LIMB: dict[str, tuple[tuple[float, float, float], tuple[float, float], float]] = {
-    "neck": ((-1.0, 0.0, 0.0), (0.04, 0.06), 30.0),  # back of the neck
-    "l_clavicle": ((0.0, 0.0, 1.0), (0.04, 0.06), 30.0),  # top of the shoulder girdle
-    "l_shoulder": ((0.0, 0.0, 1.0), (0.04, 0.06), 45.0),  # upper arm, lateral
-    "l_elbow": ((0.0, 0.0, 1.0), (0.04, 0.06), 30.0),  # forearm, dorsal
-    "l_wrist": ((0.0, 0.0, 1.0), (0.015, 0.025), 20.0),  # back of the hand
-    "l_hip": ((0.0, 1.0, 0.0), (0.04, 0.06), 45.0),  # thigh, lateral
-    "l_knee": ((1.0, 0.0, 0.0), (0.04, 0.06), 45.0),  # shank, front
-    "l_ankle": ((0.0, 0.0, 1.0), (0.02, 0.035), 20.0),  # foot dorsum
-    "l_toe": ((0.0, 0.0, 1.0), (0.01, 0.02), 20.0),  # top of the toes
-}
-_TIP_LANDMARK = {"l_wrist": "l_index", "l_toe": "l_foot_index"}  # bones without a child joint
-# Trunk sensors: halfway to the midline child joint, then this far (fraction of height, our
-# estimate) along the surface normal, jittered +-_TRUNK_JITTER_M in the surface plane.
-# Pelvis on the sacrum: ~11 cm behind the hip centres (the PSIS, from a ~16 cm ASIS-PSIS
-# depth with the hip centres ~5 cm behind the ASIS, Harrington et al. 2007, J. Biomech.
-# 40:595-602) plus ~1 cm of soft tissue; lumbar and thoracic back; sternum front of chest.
-_TRUNK: dict[str, tuple[tuple[float, float, float], float]] = {
-    "pelvis": ((-1.0, 0.0, 0.0), 0.070),
-    "spine1": ((-1.0, 0.0, 0.0), 0.060),
-    "spine2": ((-1.0, 0.0, 0.0), 0.060),
-    "spine3": ((1.0, 0.0, 0.0), 0.060),  # sternum
-}
-_TRUNK_JITTER_M = 0.01
 _MIRROR_POINT = np.array([1.0, -1.0, 1.0])
 
 

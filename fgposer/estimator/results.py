@@ -1,0 +1,117 @@
+"""Writing an Estimate: poses as npz and CSV, per-frame flags and term costs, and metrics
+against the ground truth in the shape ``fgposer run`` promises (``metrics.json``)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from fgposer.body import forward_kinematics
+from fgposer.estimator.problem import FLAG_NAMES
+from fgposer.estimator.run import Estimate
+from fgposer.geometry import matrix_to_quat_wxyz
+from fgposer.metrics import evaluate
+from fgposer.recording import Recording
+
+METRIC_KEYS = ("global_mpjpe_cm", "root_aligned_mpjpe_cm", "orientation_error_deg",
+               "jitter_m_s3")
+
+
+def truth_frames(rec: Recording, t_s: np.ndarray) -> np.ndarray:
+    """Indices of the ground-truth frames nearest to the estimate's frames (F,)."""
+    truth = rec.truth
+    j = np.clip(np.searchsorted(truth.t_s, t_s), 1, len(truth.t_s) - 1)
+    return np.where(np.abs(truth.t_s[j - 1] - t_s) <= np.abs(truth.t_s[j] - t_s), j - 1, j)
+
+
+def metrics(est: Estimate, rec: Recording) -> dict:
+    """The metrics.json document: accuracy online (and smoothed) and speed."""
+    out: dict = {"method": est.method, "frames": int(len(est.t_s))}
+    if rec.truth is not None:
+        idx = truth_frames(rec, est.t_s)
+        T_true, q_true = rec.truth.T_world_pelvis[idx], rec.truth.joint_angles[idx]
+        rate = 1.0 / float(np.median(np.diff(est.t_s)))
+        segments = list(rec.sensor_segments().values())
+        for label, T, q in (("online", est.T_online, est.q_online),
+                            ("smoothed", est.T_smoothed, est.q_smoothed)):
+            if T is None:
+                continue
+            m = evaluate(est.skeleton, T, q, T_true, q_true, segments, rate)
+            out[label] = {k: float(getattr(m, k)) for k in METRIC_KEYS}
+    out["speed"] = {"ms_per_frame_median": float(np.median(est.solve_ms)),
+                    "ms_per_frame_p95": float(np.percentile(est.solve_ms, 95))}
+    return out
+
+
+def _pose_columns(est: Estimate, T: np.ndarray, q: np.ndarray):
+    skel = est.skeleton
+    pose = forward_kinematics(skel, T, q)
+    quat = matrix_to_quat_wxyz(T[:, :3, :3])
+    header = (["t_s", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]
+              + [f"{n}_rad" for n in skel.dof_names]
+              + [f"{j}_{a}_m" for j in skel.joint_names for a in "xyz"])
+    rows = np.column_stack([est.t_s, T[:, :3, 3], quat, q,
+                            pose.p_world_joint.reshape(len(T), -1)])
+    return header, rows, pose.p_world_joint
+
+
+def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
+    """Write poses.npz, poses_online.csv (and poses_smoothed.csv), frames.csv (flags and
+    term costs), calibration.json and, with ground truth, metrics.json. Returns the metrics."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = {"t_s": est.t_s, "flags": est.flags, "solve_ms": est.solve_ms,
+              "dof_names": np.array(est.skeleton.dof_names),
+              "joint_names": np.array(est.skeleton.joint_names)}
+    for label, T, q in (("online", est.T_online, est.q_online),
+                        ("smoothed", est.T_smoothed, est.q_smoothed)):
+        if T is None:
+            continue
+        header, rows, joints = _pose_columns(est, T, q)
+        arrays[f"T_world_pelvis_{label}"] = T
+        arrays[f"joint_angles_{label}"] = q
+        arrays[f"joint_positions_world_{label}"] = joints
+        with (out / f"poses_{label}.csv").open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(header)
+            writer.writerows(np.round(rows, 6).tolist())
+    for term, cost in est.costs.items():
+        arrays[f"cost_{term}"] = cost
+    np.savez_compressed(out / "poses.npz", **arrays)
+    with (out / "frames.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        terms = list(est.costs)
+        writer.writerow(["frame", "t_s", "flags", *FLAG_NAMES.values(), "solve_ms",
+                         *(f"cost_{t}" for t in terms)])
+        for f in range(len(est.t_s)):
+            bits = [int(bool(est.flags[f] & b)) for b in FLAG_NAMES]
+            writer.writerow([f, f"{est.t_s[f]:.6f}", int(est.flags[f]), *bits,
+                             f"{est.solve_ms[f]:.3f}",
+                             *(f"{est.costs[t][f]:.6g}" for t in terms)])
+    calib = est.calibration
+    (out / "calibration.json").write_text(json.dumps({
+        "clock_offset_ms": 1e3 * calib.clock_offset_s,
+        "R_world_imuworld": calib.R_world_imuworld.tolist(),
+        "T_world_pelvis0": calib.T_world_pelvis0.tolist(),
+        "R_bone_sensor": {k: v.tolist() for k, v in calib.R_bone_sensor.items()},
+        "report": _jsonable(calib.report),
+    }, indent=2))
+    doc = metrics(est, rec)
+    if rec.truth is not None:
+        (out / "metrics.json").write_text(json.dumps(doc, indent=2))
+    return doc
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -1,0 +1,51 @@
+"""Foot anchoring for the IMU-only reference method (the paper's reference [3]): a sole point
+of the foot in contact is held where the previous frame left it, on the floor.
+
+Residual p_k(X, Q) - target_k (N, 3) m, weighted by the contact confidence, Cauchy. Unlike
+the window's stationary-contact term it needs no previous-frame variables: the target is the
+previous estimate, so the per-frame solver can use it.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from fgposer.factors import Q, X
+from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.weights import AnchorWeights
+
+
+def anchor_residual(points, target_world: np.ndarray):
+    """r (N, 3) m = p - target, and [r_D_root (N, 3, 6), r_D_q (N, 3, D)]."""
+    p, p_D_root, p_D_q = points
+    return p - target_world, (None if p_D_root is None else [p_D_root, p_D_q])
+
+
+def anchor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.ndarray,
+                  target_world: np.ndarray, confidence: np.ndarray,
+                  weights: AnchorWeights) -> gtsam.CustomFactor | None:
+    """A factor on frame t holding sole points (segments (N,), offsets (N, 3) m) at world
+    targets (N, 3) m with confidences (N,); confidence 0 or a non-finite target drops a point."""
+    if not weights.enabled or weights.sigma_m <= 0:
+        return None
+    c = np.asarray(confidence, dtype=float)
+    target = np.asarray(target_world, dtype=float).reshape(-1, 3)
+    keep = np.isfinite(c) & (c > 0) & np.isfinite(target).all(axis=1)
+    if not keep.any():
+        return None
+    segments, offsets, target = np.asarray(segments)[keep], np.asarray(offsets)[keep], target[keep]
+    scale = (np.sqrt(c[keep]) / weights.sigma_m)[:, None]
+    n, D = len(segments), cache.skeleton.n_dof
+    name = "soles:" + ",".join(map(str, segments)) + ":" + np.asarray(offsets).tobytes().hex()
+    cache.register(t, name, segments, offsets)
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        points = cache.points(values, t, name, segments, offsets, linearize)[1:]
+        r, jac = anchor_residual(points, target)
+        rows, J = cauchy_rows(r * scale, weights.cauchy_k,
+                              [j * scale[:, :, None] for j in jac] if linearize else None)
+        return rows.ravel(), ([j.reshape(3 * n, -1) for j in J] if linearize else None)
+
+    return custom_factor([X(t), Q(t)], [6, D], 3 * n, evaluate, "foot anchor")

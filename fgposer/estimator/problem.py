@@ -36,8 +36,10 @@ NO_KEYPOINTS = 1  # no usable detection in any camera
 SENSOR_MISSING = 2  # an IMU had no sample for this frame
 NO_CONTACT = 4  # neither foot is down (both feet off the ground, or no foot sensors)
 RESTARTED = 8  # the divergence guard restarted the estimator at this frame
+REACQUIRED = 16  # the biweight rejected most detections, so they were all taken back
 FLAG_NAMES = {NO_KEYPOINTS: "no_keypoints", SENSOR_MISSING: "sensor_missing",
-              NO_CONTACT: "no_contact", RESTARTED: "restarted"}
+              NO_CONTACT: "no_contact", RESTARTED: "restarted", REACQUIRED: "reacquired"}
+REACQUIRE_FRACTION = 0.3  # take the detections back when fewer than this pass the biweight
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,6 +143,15 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
         w = adaptive_biweight(uv, prev.uv_px[name], kappa, W.keypoints.biweight_s_px,
                               W.keypoints.biweight_beta) if W.keypoints.adaptive \
             else np.ones(layout.n)
+        detected = conf >= W.keypoints.min_conf
+        if W.keypoints.adaptive and detected.sum() >= 4 \
+                and (w[detected] > 0).mean() < REACQUIRE_FRACTION:
+            # The biweight (Eq. 7) rejects detections far from the last estimate's
+            # projection. When it rejects most of them the estimate, not the detector, has
+            # gone astray, and rejecting them all would keep it astray for good: take the
+            # detections back (w = 1, the Cauchy loss still bounds outliers).
+            w = np.ones(layout.n)
+            flags |= REACQUIRED
         kp = keypoint_factor(cache, f, cameras[name], layout.name, uv, conf, w, W.keypoints)
         if kp is not None:
             usable_keypoints += 1
@@ -155,7 +166,7 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
             feet[side] = (direction[0], weight)
         if feet:
             add("contact", contact_factor(cache, f, origin, feet, W.contact))
-    if usable_keypoints == 0:
+    if usable_keypoints == 0 and W.keypoints.enabled and meas.keypoints:
         flags |= NO_KEYPOINTS
 
     # the feet that are down: still (their IMU barely accelerates or turns) and (nearly)
@@ -170,14 +181,19 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
         segs = np.array([prev.lowest_point[s][0] for s in down])
         offs = np.array([prev.lowest_point[s][1] for s in down])
         conf_down = np.array(list(down.values()))
-        if W.anchor.enabled:
-            target = np.array([prev.lowest_point[s][2] for s in down]) * [1.0, 1.0, 0.0]
-            add("anchor", anchor_factor(cache, f, segs, offs, target, conf_down, W.anchor))
         if method.temporal:
             add("floor", floor_factor(cache, f, segs, offs, conf_down, W.floor))
             if f - 1 >= window_start:
                 add("stationary_contact", stationary_contact_factor(
                     cache, f, segs, offs, conf_down, W.stationary_contact))
+    if W.anchor.enabled:
+        # the reference method [3]: the lower foot carries the body, held where it was,
+        # weighted by the paper's contact confidence c_g
+        side = "l" if lower["l"] else "r"
+        segment, offset, p_world = prev.lowest_point[side]
+        add("anchor", anchor_factor(cache, f, np.array([segment]), offset[None],
+                                    (p_world * [1.0, 1.0, 0.0])[None],
+                                    np.array([confidence[side]]), W.anchor))
     if method.temporal and f - 2 >= window_start:
         add("smoothness", smoothness_factor(f - 1, skel.n_dof, dt_s, W.smoothness))
         use = np.ones(len(meas.imu_segments), dtype=bool)

@@ -38,6 +38,11 @@ def clips(args):
         yield path.stem, prepend_tpose(motion)
 
 
+def _mpjpe(result: dict, method: str, key: str = "online") -> float:
+    doc = result.get(method, {}).get(key)
+    return doc["global_mpjpe_cm"] if doc else float("nan")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=1)
@@ -67,10 +72,8 @@ def main() -> None:
                 cell += f" (sm {doc['smoothed']['global_mpjpe_cm']:.1f})"
             cells.append(cell)
             speed.append(f"{doc['speed']['ms_per_frame_median']:.1f}")
-        def gm(m, key="online"):
-            return result[m][key]["global_mpjpe_cm"] if m in result else float("nan")
-        r1 = gm("full") / gm("imu-only")
-        r2 = gm("fixed-lag", "smoothed") / gm("full") if "fixed-lag" in result else float("nan")
+        r1 = _mpjpe(result, "full") / _mpjpe(result, "imu-only")
+        r2 = _mpjpe(result, "fixed-lag", "smoothed") / _mpjpe(result, "full")
         print(f"| {name} | {motion.duration_s:.1f} | " + " | ".join(cells)
               + f" | {r1:.2f} | {r2:.2f} | " + "/".join(speed) + " |", flush=True)
         rows.append({"clip": name, "duration_s": motion.duration_s, "results": result,

@@ -60,3 +60,28 @@ def test_inspect_names_a_broken_recording(tmp_path):
     shown = run("inspect", str(tmp_path))
     assert shown.returncode == 2
     assert "recording.toml" in shown.stderr and "Traceback" not in shown.stderr
+
+
+def test_run_writes_poses_flags_and_metrics(tmp_path):
+    rec = tmp_path / "rec"
+    assert run("simulate", "--duration", "7", "--seed", "2", "-o", str(rec)).returncode == 0
+    out = tmp_path / "out"
+    done = run("run", str(rec), "--method", "full", "-o", str(out))
+    assert done.returncode == 0, done.stderr
+    assert "global MPJPE cm" in done.stdout and "calibrated: T-pose" in done.stderr
+    assert "frame/s" in done.stderr  # the progress bar
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["method"] == "full" and "smoothed" not in doc
+    for name in ("poses.npz", "poses_online.csv", "frames.csv", "calibration.json"):
+        assert (out / name).is_file()
+    bad = run("run", str(rec), "--method", "nonsense", "-o", str(out))
+    assert bad.returncode == 2 and "unknown method 'nonsense'" in bad.stderr
+
+
+def test_demo_runs_three_methods(tmp_path):
+    done = run("demo", "--duration", "8", "-o", str(tmp_path / "demo"))
+    assert done.returncode == 0, done.stderr
+    for method in ("imu-only", "full", "fixed-lag"):
+        assert method in done.stdout
+        assert (tmp_path / "demo" / method / "metrics.json").is_file()
+    assert (tmp_path / "demo" / "recording" / "recording.toml").is_file()

@@ -4,9 +4,9 @@
     .venv/bin/python tools/bench_accuracy.py [--seed 1] [--walk-s 60] [--bvh ../shared/data/bvh]
         [--methods imu-only,full,fixed-lag] [--out bench-out]
 
-Each clip is simulated (BVH clips get a 2 s T-pose hold in front; they have no foot stamp,
-so their clock offset is estimated from the walking itself, or falls back to 0 with a
-warning), calibrated once and run by every method. Prints a markdown table of global MPJPE
+Each clip is simulated (BVH clips get the calibration protocol in front: a 2 s T-pose hold
+and a foot stamp, as the walk has), calibrated once (mountings, heading, root pose and the
+clock offset, all estimated) and run by every method. Prints a markdown table of global MPJPE
 (cm, online; smoothed for fixed-lag), orientation error (deg) and ms per frame, and the
 ratios the estimator issue asks for: full / imu-only and fixed-lag smoothed / full.
 """

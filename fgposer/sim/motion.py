@@ -80,10 +80,12 @@ class Motion:
                       self.name, events, dict(self.meta))
 
 
-def prepend_tpose(motion: Motion, hold_s: float = 2.0, blend_s: float = 1.0) -> Motion:
-    """The motion with a T-pose hold in front (for IMU calibration), blended into its first
-    frame over ``blend_s``: the subject stands in the T-pose with soles on the floor at the
-    first frame's position and heading, then moves into the clip's first pose.
+def prepend_tpose(motion: Motion, hold_s: float = 2.0, blend_s: float = 1.0,
+                  stamp: bool = True) -> Motion:
+    """The motion with the calibration protocol in front: a T-pose hold (IMU calibration),
+    then (``stamp``) a right-foot stamp (camera-IMU synchronisation, as the paper does), then
+    a blend into the clip's first frame over ``blend_s``. The subject stands with soles on
+    the floor at the first frame's position and heading.
 
     The blend interpolates joint angles (C2 smootherstep) and the root (position linearly,
     rotation by the same weight along the geodesic), so feet may slide during the blend;
@@ -92,7 +94,8 @@ def prepend_tpose(motion: Motion, hold_s: float = 2.0, blend_s: float = 1.0) -> 
     from fgposer.geometry import exp_so3, log_so3
 
     rate = motion.rate_hz
-    n_hold, n_blend = int(round(hold_s * rate)), int(round(blend_s * rate))
+    stamp_s = 0.9 if stamp else 0.0  # lift 0.25 s, drop 0.15 s, stand 0.5 s
+    n_hold, n_blend = int(round((hold_s + stamp_s) * rate)), int(round(blend_s * rate))
     skel = motion.skeleton
     T0 = motion.T_world_pelvis[0]
     heading = np.arctan2(T0[1, 0], T0[0, 0])  # the pelvis x axis, projected on the floor
@@ -109,10 +112,20 @@ def prepend_tpose(motion: Motion, hold_s: float = 2.0, blend_s: float = 1.0) -> 
     n_pre = n_hold + n_blend
     T = np.concatenate([np.tile(T_stand, (n_hold, 1, 1)), T_blend, motion.T_world_pelvis])
     q = np.concatenate([np.zeros((n_hold, skel.n_dof)), q_blend, motion.q])
+    impact = None
+    if stamp:
+        from fgposer.sim.walk import add_foot_stamp
+
+        t_rel = np.arange(n_hold) / rate
+        q_hold = q[:n_hold].copy()
+        impact = add_foot_stamp(skel, q_hold, t_rel, hold_s)
+        q[:n_hold] = q_hold
     t = motion.t_s[0] + (np.arange(len(q)) - n_pre) / rate
     t = t - t[0]
     shift = n_pre / rate - motion.t_s[0]
     events = {k: v + shift for k, v in motion.events.items()}
-    events["tpose_end"] = float(t[n_hold])
+    events["tpose_end"] = float(t[int(round(hold_s * rate))])
+    if impact is not None:
+        events["stamp"] = float(impact)
     return Motion(skel, t, T, q, motion.name, events,
                   dict(motion.meta, tpose_prefix_s=n_pre / rate))

@@ -136,6 +136,21 @@ def _shoulder_components(skel: Skeleton, side: str, swing: np.ndarray) -> np.nda
     return log_so3(flex @ hang) @ A  # A is a signed permutation: its inverse is A^T
 
 
+STAMP_LIFT_S, STAMP_DROP_S = 0.25, 0.15
+
+
+def add_foot_stamp(skel: Skeleton, q: np.ndarray, t: np.ndarray, t_lift: float) -> float:
+    """Add a right-foot stamp to joint angles q (F, D) at times t (F,): hip and knee flex with
+    the foot kept level (toes neither lead nor drag) from t_lift, then a fast drop onto the
+    flat foot. Returns the impact time (s)."""
+    lift = (_smootherstep((t - t_lift) / STAMP_LIFT_S)
+            * (1.0 - _smootherstep((t - t_lift - STAMP_LIFT_S) / STAMP_DROP_S)))
+    q[:, skel.dof_index("r_hip_flexion")] += lift * np.deg2rad(35)
+    q[:, skel.dof_index("r_knee_flexion")] += lift * np.deg2rad(60)
+    q[:, skel.dof_index("r_ankle_dorsiflexion")] += lift * np.deg2rad(25)
+    return t_lift + STAMP_LIFT_S + STAMP_DROP_S
+
+
 def _swing_bump(phase: np.ndarray) -> np.ndarray:
     """0..1..0 over the swing phase (60%-100% of the cycle), peaking at 80%."""
     x = np.clip((np.mod(phase, 1.0) - 0.6) / 0.4, 0.0, 1.0)
@@ -154,7 +169,7 @@ def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cade
     t_lift, t_impact = p.tpose_s + 1.2, p.tpose_s + 1.6  # right foot lifts, then stamps
     t_walk = p.tpose_s + 2.4
     arms = _smootherstep((t - t_arms) / 0.8)
-    lift = _smootherstep((t - t_lift) / 0.25) * (1.0 - _smootherstep((t - t_lift - 0.25) / 0.15))
+    add_foot_stamp(skel, q, t, t_lift)
     # Gait initiation: from standing, lift the right foot into its mid-swing pose (0.5 s,
     # the left leg upright beside it), then run the cycle from there with the cadence rising
     # from zero to full over GAIT_RAMP_S: a slow first step, no sliding double support.
@@ -163,11 +178,6 @@ def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cade
     rate = cadence_hz * _smootherstep((t - t_walk) / GAIT_RAMP_S)
     phase_r = GAIT_START_PHASE + np.cumsum(rate * dt)  # strides, right heel strike at 0
 
-    # foot stamp: hip and knee flex with the foot kept level (toes neither lead nor drag),
-    # then a fast drop onto the flat foot
-    _set(q, skel, "r_hip_flexion", lift * np.deg2rad(35))
-    _set(q, skel, "r_knee_flexion", lift * np.deg2rad(60))
-    _set(q, skel, "r_ankle_dorsiflexion", lift * np.deg2rad(25))
 
     for side, phase in (("r", phase_r), ("l", phase_r + 0.5)):
         for name in ("hip_flexion", "knee_flexion", "ankle_dorsiflexion", "toe_extension",

@@ -7,6 +7,7 @@ The repository's top-level ``configs/`` folder is installed as the package ``fgp
 from __future__ import annotations
 
 import tomllib
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -32,3 +33,22 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path}: file not found") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: invalid TOML: {err}") from None
+
+
+def dataclass_from_table(cls, table: dict, where: str):
+    """A frozen dataclass of numbers and booleans from a TOML table: unknown keys, a wrong
+    type or a negative number raise ValueError naming ``where`` and the key."""
+    known = {f.name: f.type for f in fields(cls)}
+    unknown = set(table) - set(known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; expected some of "
+                         f"{sorted(known)}")
+    values = {}
+    for key, value in table.items():
+        if known[key] in ("bool", bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{where}: {key}: expected true or false, got {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
+            raise ValueError(f"{where}: {key}: expected a number >= 0, got {value!r}")
+        values[key] = value
+    return cls(**values)

@@ -299,3 +299,27 @@ def test_smoothness_factor_on_a_constant_velocity_is_zero():
         values.insert(Q(t), np.full(4, 0.1 * t))
     factor = smoothness_factor(1, 4, 1 / 60, W.smoothness)
     assert factor.error(values) == pytest.approx(0.0, abs=1e-20)
+
+
+def test_anchor_holds_a_sole_point_at_its_target(frame, cache):
+    from fgposer.factors.anchor import anchor_factor
+    from fgposer.factors.weights import AnchorWeights
+
+    t, skel = frame.t, frame.motion.skeleton
+    segments, offsets = skel.sole_points("l")
+    pose = forward_kinematics(skel, *frame.state())
+    target = pose.points_world(segments, offsets)
+    weights = AnchorWeights(enabled=True)
+    values = truth_values(frame, frames=(0,))
+    factor = anchor_factor(cache, t, segments, offsets, target, np.ones(3), weights)
+    assert factor.error(values) < 1e-20
+    moved = anchor_factor(cache, t, segments, offsets, target + [0.01, 0.0, 0.0], np.ones(3),
+                          weights)
+    e = 0.01 / weights.sigma_m
+    rho = 0.5 * weights.cauchy_k**2 * np.log1p(e * e / weights.cauchy_k**2)
+    assert moved.error(values) == pytest.approx(3 * rho, rel=1e-9)
+    nan_target = target.copy()
+    nan_target[1] = np.nan
+    assert anchor_factor(cache, t, segments, offsets, nan_target, np.ones(3),
+                         weights).dim() == 6
+    assert anchor_factor(cache, t, segments, offsets, target, np.zeros(3), weights) is None

@@ -12,7 +12,7 @@ import gtsam
 import numpy as np
 
 from fgposer.factors import Q, X
-from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import cauchy_rows
 from fgposer.factors.weights import AnchorWeights
 
@@ -30,16 +30,16 @@ def anchor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.n
     targets (N, 3) m with confidences (N,); confidence 0 or a non-finite target drops a point."""
     if not weights.enabled or weights.sigma_m <= 0:
         return None
-    c = np.asarray(confidence, dtype=float)
     target = np.asarray(target_world, dtype=float).reshape(-1, 3)
-    keep = np.isfinite(c) & (c > 0) & np.isfinite(target).all(axis=1)
-    if not keep.any():
+    finite = np.isfinite(target).all(axis=1)
+    points = confident_points(cache, [t], segments, offsets, confidence, weights.sigma_m,
+                              keep=finite)
+    if points is None:
         return None
-    segments, offsets, target = np.asarray(segments)[keep], np.asarray(offsets)[keep], target[keep]
-    scale = (np.sqrt(c[keep]) / weights.sigma_m)[:, None]
+    segments, offsets, scale, name = points
+    c = np.asarray(confidence, dtype=float)
+    target = target[np.isfinite(c) & (c > 0) & finite]
     n, D = len(segments), cache.skeleton.n_dof
-    name = "soles:" + ",".join(map(str, segments)) + ":" + np.asarray(offsets).tobytes().hex()
-    cache.register(t, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
         points = cache.points(values, t, name, segments, offsets, linearize)[1:]

@@ -7,7 +7,7 @@ import gtsam
 import numpy as np
 
 from fgposer.factors import Q, X
-from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import cauchy_rows
 from fgposer.factors.weights import FloorWeights
 
@@ -25,15 +25,11 @@ def floor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.nd
     """A factor on frame t for sole points in contact (confidence 0 drops a point)."""
     if not weights.enabled or weights.sigma_m <= 0:
         return None
-    c = np.asarray(confidence, dtype=float)
-    keep = np.isfinite(c) & (c > 0)
-    if not keep.any():
+    points = confident_points(cache, [t], segments, offsets, confidence, weights.sigma_m)
+    if points is None:
         return None
-    segments, offsets = np.asarray(segments)[keep], np.asarray(offsets)[keep]
-    scale = (np.sqrt(c[keep]) / weights.sigma_m)[:, None]
+    segments, offsets, scale, name = points
     n, D = len(segments), cache.skeleton.n_dof
-    name = "soles:" + ",".join(map(str, segments)) + ":" + np.asarray(offsets).tobytes().hex()
-    cache.register(t, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
         r, jac = floor_residual(cache.points(values, t, name, segments, offsets, linearize)[1:])

@@ -148,3 +148,24 @@ def root_and_q(J_root: np.ndarray, J_q: np.ndarray) -> list[np.ndarray]:
     """(M, d, 6) and (M, d, D) stacked Jacobians -> [(M*d, 6), (M*d, D)]."""
     m, d = J_root.shape[:2]
     return [J_root.reshape(m * d, POSE_DIM), J_q.reshape(m * d, J_q.shape[2])]
+
+
+def confident_points(cache: FrameCache, frames: Sequence[int], segments: np.ndarray,
+                     offsets: np.ndarray, confidence: np.ndarray, sigma: float,
+                     keep: np.ndarray | None = None):
+    """The points of a contact-type term that have a positive, finite confidence.
+
+    Returns None when none is left, else (segments (n,), offsets (n, 3), whitening scale
+    (n, 1) = sqrt(confidence) / sigma, the point set's cache name), with the set registered
+    for every frame in ``frames``.
+    """
+    c = np.asarray(confidence, dtype=float)
+    keep = np.isfinite(c) & (c > 0) & (True if keep is None else keep)
+    if not keep.any():
+        return None
+    segments = np.asarray(segments, dtype=int)[keep]
+    offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)[keep]
+    name = "soles:" + ",".join(map(str, segments)) + ":" + offsets.tobytes().hex()
+    for f in frames:
+        cache.register(f, name, segments, offsets)
+    return segments, offsets, (np.sqrt(c[keep]) / sigma)[:, None], name

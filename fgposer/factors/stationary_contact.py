@@ -7,7 +7,7 @@ import gtsam
 import numpy as np
 
 from fgposer.factors import Q, X
-from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import cauchy_rows
 from fgposer.factors.weights import StationaryContactWeights
 
@@ -27,16 +27,12 @@ def stationary_contact_factor(cache: FrameCache, t: int, segments: np.ndarray,
     contact with confidences (N,) in [0, 1]; points with confidence 0 are dropped."""
     if not weights.enabled or weights.sigma_m <= 0:
         return None
-    c = np.asarray(confidence, dtype=float)
-    keep = np.isfinite(c) & (c > 0)
-    if not keep.any():
+    points = confident_points(cache, [t - 1, t], segments, offsets, confidence,
+                              weights.sigma_m)
+    if points is None:
         return None
-    segments, offsets = np.asarray(segments)[keep], np.asarray(offsets)[keep]
-    scale = (np.sqrt(c[keep]) / weights.sigma_m)[:, None]
+    segments, offsets, scale, name = points
     n, D = len(segments), cache.skeleton.n_dof
-    name = "soles:" + ",".join(map(str, segments)) + ":" + np.asarray(offsets).tobytes().hex()
-    for f in (t - 1, t):
-        cache.register(f, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
         pts = [cache.points(values, f, name, segments, offsets, linearize)[1:]

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from fgposer.config import config_path, load_toml
+from fgposer.config import config_path, dataclass_from_table, load_toml
 
 
 @dataclass(frozen=True)
@@ -131,23 +131,6 @@ class FactorWeights:
     prior: PriorWeights = field(default_factory=PriorWeights)
 
 
-def _section(cls, table: dict, where: str):
-    known = {f.name: f.type for f in fields(cls)}
-    unknown = set(table) - set(known)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; expected some of "
-                         f"{sorted(known)}")
-    values = {}
-    for key, value in table.items():
-        if known[key] in ("bool", bool):
-            if not isinstance(value, bool):
-                raise ValueError(f"{where}: {key}: expected true or false, got {value!r}")
-        elif isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
-            raise ValueError(f"{where}: {key}: expected a number >= 0, got {value!r}")
-        values[key] = value
-    return cls(**values)
-
-
 def factor_weights_from_dict(doc: dict, where: str = "factor weights") -> FactorWeights:
     """FactorWeights from a dict of tables (as in configs/factors.toml)."""
     known = {f.name: f.default_factory for f in fields(FactorWeights)}
@@ -156,7 +139,7 @@ def factor_weights_from_dict(doc: dict, where: str = "factor weights") -> Factor
         raise ValueError(f"{where}: unknown table(s) {sorted(unknown)}; expected some of "
                          f"{sorted(known)}")
     return FactorWeights(**{
-        name: _section(type(factory()), doc[name], f"{where} [{name}]")
+        name: dataclass_from_table(type(factory()), doc[name], f"{where} [{name}]")
         for name, factory in known.items() if name in doc
     })
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from fgposer.config import config_path, load_toml
+from fgposer.config import config_path, dataclass_from_table, load_toml
 
 
 @dataclass(frozen=True)
@@ -78,25 +78,15 @@ class NoiseProfile:
 
 
 def _section(cls, table: dict, where: str):
-    known = {f.name: f for f in fields(cls)}
-    unknown = set(table) - set(known)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; expected some of "
-                         f"{sorted(known)}")
-    values = {}
-    for key, value in table.items():
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{where}: {key}: expected a number, got {value!r}")
-        if value < 0:
-            raise ValueError(f"{where}: {key}: expected a value >= 0, got {value!r}")
-        values[key] = float(value)
-    for key in ("rate_hz",):
-        if key in values and values[key] <= 0:
-            raise ValueError(f"{where}: {key}: expected a positive rate, got {values[key]}")
-    for key, value in values.items():
-        if key.endswith("_rate") and value > 1:
-            raise ValueError(f"{where}: {key}: expected a probability in [0, 1], got {value}")
-    return cls(**values)
+    section = dataclass_from_table(cls, table, where)
+    if section.rate_hz <= 0:
+        raise ValueError(f"{where}: rate_hz: expected a positive rate, got {section.rate_hz}")
+    for f in fields(cls):
+        value = getattr(section, f.name)
+        if f.name.endswith("_rate") and value > 1:
+            raise ValueError(f"{where}: {f.name}: expected a probability in [0, 1], got "
+                             f"{value}")
+    return section
 
 
 def load_noise_profile(name_or_path: str | Path) -> NoiseProfile:

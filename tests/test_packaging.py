@@ -16,8 +16,12 @@ def test_every_subpackage_is_listed_in_pyproject():
     assert found <= listed, f"add {sorted(found - listed)} to [tool.setuptools] packages"
 
 
-def test_shipped_configs_are_found():
+def test_every_config_file_is_shipped():
+    """The installed package (or the checkout) finds every file of configs/."""
     from fgposer.config import config_path
 
-    assert config_path("rom.toml").is_file()
-    assert config_path("sensors/totalcapture13.toml").is_file()
+    files = sorted((ROOT / "configs").rglob("*.toml"))
+    assert len(files) > 10
+    for path in files:
+        relative = path.relative_to(ROOT / "configs").as_posix()
+        assert config_path(relative).read_bytes() == path.read_bytes(), relative

@@ -181,9 +181,10 @@ def _metrics_table(rows: list[dict]) -> str:
     for r in rows:
         online = r.get("online", {})
         smoothed = r.get("smoothed", {})
+        sm = f"{smoothed['global_mpjpe_cm']:9.1f}" if smoothed else f"{'-':>9s}"
         lines.append(
             f"{r['method']:12s} {online.get('global_mpjpe_cm', float('nan')):16.1f} "
-            f"{smoothed.get('global_mpjpe_cm', float('nan')):9.1f} "
+            f"{sm} "
             f"{online.get('orientation_error_deg', float('nan')):12.2f} "
             f"{r['speed']['ms_per_frame_median']:9.2f} {r['speed']['ms_per_frame_p95']:6.2f}")
     return "\n".join(lines)

@@ -7,6 +7,7 @@ import json
 import platform
 import sys
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 import numpy as np
 
@@ -209,11 +210,55 @@ def _cmd_run(args: argparse.Namespace) -> int:
     est = estimator.run(_progress(method.name))
     doc = write_estimate(est, rec, args.output)
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
+    if not args.no_rrd:
+        from fgposer import viz
+
+        path = viz.write_timeline(Path(args.output) / "timeline.rrd", rec, [est],
+                                  spawn=args.spawn)
+        print(f"timeline: rerun {path}")
     if "online" in doc:
         print(_metrics_table([doc]))
     flagged = int((est.flags != 0).sum())
     if flagged:
         print(f"{flagged} frames flagged (see {args.output}/frames.csv)")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from fgposer import viz
+    from fgposer.estimator.methods import load_method
+    from fgposer.estimator.results import write_estimate
+    from fgposer.estimator.run import Estimator
+    from fgposer.recording import load_recording
+
+    rec = load_recording(args.directory)
+    names = [m.strip() for m in args.methods.split(",") if m.strip()]
+    methods = [load_method(name, lag=args.lag) for name in names]  # fail before any work
+    offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
+    calibration, estimates, rows = None, [], []
+    for method in methods:
+        estimator = Estimator(rec, method, calibration=calibration, clock_offset_s=offset)
+        calibration = estimator.calibration
+        est = estimator.run(_progress(method.name))
+        estimates.append(est)
+        rows.append(write_estimate(est, rec, Path(args.output) / method.name))
+    path = viz.write_timeline(Path(args.output) / "timeline.rrd", rec, estimates,
+                              spawn=args.spawn)
+    if rec.truth is not None:
+        print(_metrics_table(rows))
+    print(f"timeline with {', '.join(names)} side by side: rerun {path}")
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from fgposer import viz
+
+    path = Path(args.path)
+    if path.is_dir():
+        path = path / "timeline.rrd"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no timeline here (fgposer run writes OUT/timeline.rrd)")
+    viz.view(path)
     return 0
 
 
@@ -225,8 +270,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     rows = run_demo(args.output, duration_s=args.duration, seed=args.seed,
                     progress=_progress)
     print(_metrics_table(rows))
-    print(f"outputs in {args.output}/ (recording/, and per method poses, frames.csv, "
-          f"metrics.json)")
+    print(f"outputs in {args.output}/ (recording/, per method poses, frames.csv, "
+          f"metrics.json); the timeline: rerun {args.output}/timeline.rrd")
     return 0
 
 
@@ -277,7 +322,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clock-offset-ms", type=float, metavar="MS",
                      help="IMU clock minus camera clock, instead of the foot-stamp estimate")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
+    run.add_argument("--no-rrd", action="store_true", help="do not write OUT/timeline.rrd")
+    run.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     run.set_defaults(func=_cmd_run)
+
+    compare = sub.add_parser("compare", help="run several methods, one timeline side by side")
+    compare.add_argument("directory", metavar="DIR", help="a recording directory")
+    compare.add_argument("--methods", default="full,fixed-lag", metavar="A,B[,C]",
+                         help="comma-separated methods (default full,fixed-lag)")
+    compare.add_argument("--lag", type=int, metavar="L")
+    compare.add_argument("--clock-offset-ms", type=float, metavar="MS")
+    compare.add_argument("-o", "--output", required=True, metavar="OUT")
+    compare.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
+    compare.set_defaults(func=_cmd_compare)
+
+    view = sub.add_parser("view", help="open a saved timeline in the rerun viewer")
+    view.add_argument("path", metavar="OUT", help="an output folder or a .rrd file")
+    view.set_defaults(func=_cmd_view)
 
     demo = sub.add_parser("demo", help="simulate a walk and compare the methods on it")
     demo.add_argument("-o", "--output", default="fgposer-demo", metavar="DIR",

@@ -14,6 +14,7 @@ from fgposer.sim.cameras import cameras_for_motion
 from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import save_simulation, simulate
 from fgposer.sim.walk import WalkParams, make_walk
+from fgposer.viz import write_timeline
 
 DEMO_METHODS = ("imu-only", "full", "fixed-lag")
 
@@ -22,18 +23,21 @@ def run_demo(out: str | Path, duration_s: float = 60.0, seed: int = 0,
              methods: tuple[str, ...] = DEMO_METHODS,
              progress: Callable[[str], Callable[[int, int], None]] | None = None) -> list[dict]:
     """Simulate the walk (13 IMUs, one camera, realistic noise), run ``methods`` on it and
-    write everything under ``out``: the recording, and per method its poses, flags, costs
-    and metrics. Returns each method's metrics."""
+    write everything under ``out``: the recording, per method its poses, flags, costs and
+    metrics, and ``timeline.rrd`` with the methods side by side. Returns each method's
+    metrics."""
     out = Path(out)
     motion = make_walk(WalkParams(duration_s=duration_s, path="circle"))
     sim = simulate(motion, load_sensor_layout("totalcapture13"), cameras_for_motion(motion, 1),
                    load_noise_profile("realistic"), seed=seed)
     save_simulation(sim, out / "recording", overwrite=True)
-    results = []
+    results, estimates = [], []
     calibration = None
     for name in methods:
         estimator = Estimator(sim.recording, load_method(name), motion.skeleton, calibration)
         calibration = estimator.calibration  # calibrate once, use it for every method
         est = estimator.run(progress(name) if progress else None)
+        estimates.append(est)
         results.append(write_estimate(est, sim.recording, out / name))
+    write_timeline(out / "timeline.rrd", sim.recording, estimates)
     return results

@@ -111,8 +111,11 @@ def foot_stillness(meas: Measurements, f: int, dt_s: float) -> dict[str, float]:
 
 def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodConfig,
                   cameras: dict[str, Camera], prev: Previous, window_start: int,
-                  dt_s: float) -> tuple[dict[str, list], int]:
+                  dt_s: float, diagnostics: dict | None = None) -> tuple[dict[str, list], int]:
     """The factors of frame f by term, and the frame's flags.
+
+    ``diagnostics``, when given, receives what the timeline shows of the frame: each
+    camera's biweights (K,), the contact confidence c_g and the lower-foot switch per foot.
 
     ``window_start``: the oldest frame whose variables exist (temporal terms reach back to
     f-2 only when that frame is there).
@@ -135,6 +138,9 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
     confidence = foot_confidence(meas, f, method)
     lower = {"l": float(prev.lowest_z["l"] < prev.lowest_z["r"]),
              "r": float(prev.lowest_z["r"] <= prev.lowest_z["l"])}
+    if diagnostics is not None:
+        diagnostics["contact_confidence"] = np.array([confidence["l"], confidence["r"]])
+        diagnostics["lower_foot"] = np.array([lower["l"], lower["r"]])
     usable_keypoints = 0
     for name, (uv_all, conf_all) in meas.keypoints.items():
         layout = LAYOUTS[meas.layout[name]]
@@ -152,6 +158,8 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
             # detections back (w = 1, the Cauchy loss still bounds outliers).
             w = np.ones(layout.n)
             flags |= REACQUIRED
+        if diagnostics is not None:
+            diagnostics[f"biweight/{name}"] = w
         kp = keypoint_factor(cache, f, cameras[name], layout.name, uv, conf, w, W.keypoints)
         if kp is not None:
             usable_keypoints += 1

@@ -40,6 +40,9 @@ class Estimate:
         costs: term -> (F,) cost of that term at the online estimate.
         solve_ms: (F,) wall time to build and solve each frame.
         calibration: the calibration used.
+        diagnostics: per frame, what the timeline shows: "biweight/<camera>" (F, K),
+            "contact_confidence" and "lower_foot" (F, 2) for the left and right foot.
+        measurements: the per-frame measurements the estimate was made from.
     """
 
     method: str
@@ -53,6 +56,8 @@ class Estimate:
     solve_ms: np.ndarray
     calibration: Calibration
     skeleton: Skeleton = field(repr=False, default=None)
+    diagnostics: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    measurements: Measurements | None = field(repr=False, default=None)
 
 
 def _jumped(T_a: np.ndarray, T_b: np.ndarray) -> bool:
@@ -89,6 +94,7 @@ class Estimator:
         flags = np.zeros(F, dtype=np.int64)
         costs = {term: np.zeros(F) for term in TERMS}
         solve_ms = np.zeros(F)
+        diagnostics: dict[str, np.ndarray] = {}
         T_prev = self.calibration.T_world_pelvis0
         q_prev = skel.zero_pose()
         prev = previous_from_pose(forward_kinematics(skel, T_prev, q_prev), self.cameras,
@@ -99,8 +105,9 @@ class Estimator:
         last_good = (T_prev, q_prev)
         for f in range(F):
             start = time.perf_counter()
+            diag: dict = {}
             factors, frame_flags = frame_factors(cache, f, meas, method, self.cameras, prev,
-                                                 window_start, self.dt_s)
+                                                 window_start, self.dt_s, diag)
             all_factors = [x for term in TERMS for x in factors[term]]
             # the window starts a new frame at frame f-1 moved on at its velocity; the
             # per-frame solve (the paper) warm-starts at frame f-1 itself
@@ -149,13 +156,17 @@ class Estimator:
                         q_sm[g] = estimate.atVector(Q(g))
                 for g in range(window_start, f - method.lag - 1):
                     cache.forget(g)
+            for key, value in diag.items():
+                if key not in diagnostics:
+                    diagnostics[key] = np.zeros((F,) + np.shape(value))
+                diagnostics[key][f] = value
             T_prev, q_prev = T_f, q_f
             prev = previous_from_pose(forward_kinematics(skel, T_f, q_f), self.cameras,
                                       meas.layout)
             if progress is not None:
                 progress(f + 1, F)
         return Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
-                        solve_ms, self.calibration, skel)
+                        solve_ms, self.calibration, skel, diagnostics, meas)
 
     @staticmethod
     def _smoothed_flush(backend: FixedLag, T_sm, q_sm, f: int) -> None:

@@ -85,3 +85,18 @@ def test_demo_runs_three_methods(tmp_path):
         assert method in done.stdout
         assert (tmp_path / "demo" / method / "metrics.json").is_file()
     assert (tmp_path / "demo" / "recording" / "recording.toml").is_file()
+
+
+def test_run_writes_a_timeline_unless_asked_not_to(tmp_path):
+    rec = tmp_path / "rec"
+    assert run("simulate", "--duration", "6", "--seed", "3", "-o", str(rec)).returncode == 0
+    with_rrd = run("run", str(rec), "-o", str(tmp_path / "a"))
+    assert with_rrd.returncode == 0, with_rrd.stderr
+    assert (tmp_path / "a" / "timeline.rrd").is_file() and "rerun " in with_rrd.stdout
+    without = run("run", str(rec), "--no-rrd", "-o", str(tmp_path / "b"))
+    assert without.returncode == 0 and not (tmp_path / "b" / "timeline.rrd").exists()
+    both = run("compare", str(rec), "--methods", "full,fixed-lag", "-o", str(tmp_path / "c"))
+    assert both.returncode == 0, both.stderr
+    assert "fixed-lag" in both.stdout and (tmp_path / "c" / "timeline.rrd").is_file()
+    missing = run("view", str(tmp_path / "b"))
+    assert missing.returncode == 2 and "no timeline here" in missing.stderr

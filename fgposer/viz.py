@@ -67,7 +67,7 @@ def _skeleton(stream, path: str, joints: np.ndarray, t_s: np.ndarray, color) -> 
         keypoint_ids=np.tile(np.arange(J), F),
         class_ids=np.full(F * J, SKELETON_CLASS),
         colors=np.tile(np.array(color, dtype=np.uint8), (F * J, 1)),
-        radii=np.full(F * J, 0.02)).partition([J] * F))
+        radii=np.full(F * J, 0.02), show_labels=np.zeros(F * J, dtype=bool)).partition([J] * F))
 
 
 def _scalars(stream, path: str, values: np.ndarray, t_s: np.ndarray) -> None:
@@ -133,20 +133,22 @@ def _log_estimate(stream, rec: Recording, est: Estimate, stride: int) -> None:
             colors = np.stack([255 * (1 - score), 255 * score, 60 + 0 * score], axis=-1)
             seen = np.isfinite(uv).all(axis=-1) & (kp_conf > 0)
             base = f"world/{cam_name}/{name}"
+            # only what was detected (a placeholder far away would zoom the view out)
+            sel = seen[frames]
             stream.send_columns(f"{base}/detections", indexes=_indexes(frames, t_s[frames]),
                                 columns=rr.Points2D.columns(
-                                    positions=np.nan_to_num(uv[frames], nan=-1e4).reshape(-1, 2),
-                                    colors=colors[frames].reshape(-1, 3).astype(np.uint8),
-                                    radii=np.where(seen[frames], 4.0, 0.0).reshape(-1),
-                                ).partition([K] * len(frames)))
-            outlier = seen & (w == 0)
+                                    positions=uv[frames][sel],
+                                    colors=colors[frames][sel].astype(np.uint8),
+                                    radii=np.full(int(sel.sum()), 4.0),
+                                ).partition(sel.sum(axis=1)))
+            out = (seen & (w == 0))[frames]
             stream.send_columns(f"{base}/outliers", indexes=_indexes(frames, t_s[frames]),
                                 columns=rr.Points2D.columns(
-                                    positions=np.nan_to_num(uv[frames], nan=-1e4).reshape(-1, 2),
-                                    radii=np.where(outlier[frames], 9.0, 0.0).reshape(-1),
+                                    positions=uv[frames][out],
+                                    radii=np.full(int(out.sum()), 9.0),
                                     colors=np.tile(np.array([255, 0, 255], np.uint8),
-                                                   (K * len(frames), 1)),
-                                ).partition([K] * len(frames)))
+                                                   (int(out.sum()), 1)),
+                                ).partition(out.sum(axis=1)))
             stream.send_columns(f"{base}/model", indexes=_indexes(frames, t_s[frames]),
                                 columns=rr.Points2D.columns(
                                     positions=uv_model[frames].reshape(-1, 2),

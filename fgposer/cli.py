@@ -262,6 +262,63 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from fgposer.detect.blazepose import BlazePose
+    from fgposer.detect.movenet import MoveNet
+    from fgposer.detect.video import detect_video
+    from fgposer.io.openpose import write_openpose_json
+    from fgposer.recording import Recording, Subject, save_recording
+
+    kind, _, variant = args.model.partition("-")
+    if kind == "movenet":
+        detector = MoveNet(variant or "lightning", models_dir=args.models_dir)
+    elif kind == "blazepose":
+        detector = BlazePose(variant or "full", models_dir=args.models_dir)
+    else:
+        raise ValueError(f"--model: expected movenet-lightning, movenet-thunder, "
+                         f"blazepose-full or blazepose-lite, got {args.model!r}")
+    track = detect_video(args.video, detector, progress=_progress(f"detect {args.model}"),
+                         max_frames=args.max_frames)
+    out = Path(args.output)
+    camera = _detect_camera(args, track)
+    rec = Recording(name=Path(args.video).stem, subject=Subject(height_m=args.height),
+                    cameras={camera.name: camera}, keypoints={camera.name: track},
+                    meta={"source": f"fgposer detect {args.model}", "video": str(args.video),
+                          "camera_calibrated": args.calibration is not None})
+    save_recording(rec, out / "recording", overwrite=True)
+    fps = 1.0 / float(np.median(np.diff(track.t_s))) if len(track.t_s) > 1 else 30.0
+    write_openpose_json(track, out / "openpose_json", Path(args.video).stem, fps=fps)
+    detected = float((track.conf > 0).mean())
+    print(f"wrote {out}/recording and {out}/openpose_json: {len(track.t_s)} frames, "
+          f"{track.layout}, {100 * detected:.0f}% of keypoints detected")
+    if args.calibration is None:
+        print("warning: no --calibration: the camera is an uncalibrated guess (fx = image "
+              "width, at the world origin); calibrate it for 3D use", file=sys.stderr)
+    return 0
+
+
+def _detect_camera(args: argparse.Namespace, track):
+    """The camera of a detected video: from a calibration file, or an uncalibrated guess."""
+    import cv2
+
+    from fgposer.camera import Camera
+
+    if args.calibration is not None:
+        from fgposer.io.calibration_toml import read_calibration_toml
+
+        cameras = read_calibration_toml(args.calibration)
+        name = args.camera or next(iter(cameras))
+        if name not in cameras:
+            raise ValueError(f"{args.calibration}: no camera {name!r}; it has {list(cameras)}")
+        return cameras[name]
+    capture = cv2.VideoCapture(str(args.video))
+    width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
+    height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    capture.release()
+    return Camera.from_intrinsics("cam0", width, height, float(width), float(width),
+                                  width / 2.0, height / 2.0)
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fgposer.demo import run_demo
 
@@ -339,6 +396,23 @@ def build_parser() -> argparse.ArgumentParser:
     view = sub.add_parser("view", help="open a saved timeline in the rerun viewer")
     view.add_argument("path", metavar="OUT", help="an output folder or a .rrd file")
     view.set_defaults(func=_cmd_view)
+
+    detect = sub.add_parser("detect", help="2D keypoints from a video (ONNX models)")
+    detect.add_argument("video", metavar="VIDEO")
+    detect.add_argument("--model", default="movenet-lightning",
+                        help="movenet-lightning (default), movenet-thunder, blazepose-full, "
+                             "blazepose-lite")
+    detect.add_argument("--models-dir", metavar="DIR",
+                        help="where the .onnx files are (default $FGPOSER_MODELS, then "
+                             "../shared/models; tools/build_models.md says how to build them)")
+    detect.add_argument("--calibration", metavar="TOML",
+                        help="camera calibration (Pose2Sim/Qualisys TOML)")
+    detect.add_argument("--camera", metavar="NAME", help="which camera of the calibration")
+    detect.add_argument("--height", type=float, default=1.75, metavar="M",
+                        help="the subject's height (default 1.75)")
+    detect.add_argument("--max-frames", type=int, metavar="N")
+    detect.add_argument("-o", "--output", required=True, metavar="OUT")
+    detect.set_defaults(func=_cmd_detect)
 
     demo = sub.add_parser("demo", help="simulate a walk and compare the methods on it")
     demo.add_argument("-o", "--output", default="fgposer-demo", metavar="DIR",

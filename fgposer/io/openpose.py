@@ -1,0 +1,363 @@
+"""OpenPose per-frame JSON keypoints (read and write) and TRC marker files (read).
+
+OpenPose writes one JSON file per frame, ``{"people": [{"pose_keypoints_2d": [x, y, c, ...]},
+...]}``, with (x, y) in px of the distorted image (u right, v down) and c the confidence; an
+undetected point is ``0, 0, 0``. Files are ordered by the frame number in their names: the
+last group of digits (``Static_cam_01.00003.json`` -> 3, ``video_000000000012_keypoints.json``
+-> 12), and ``t_s = frame number / fps``.
+
+Layouts (keypoint order, see :mod:`fgposer.body.keypoints`):
+
+* ``body25``: OpenPose BODY_25, 25 points.
+* ``body25b``: OpenPose's experimental BODY_25B (the one Pose2Sim uses), 25 points: 0 Nose,
+  1-16 the COCO points left before right (eyes, ears, shoulders, elbows, wrists, hips, knees,
+  ankles), 17 Neck, 18 HeadTop (our name ``Head``, as in Pose2Sim), 19-21 left big toe, small
+  toe, heel, 22-24 the right ones.
+* ``coco18``: OpenPose COCO, 18 points (0 nose, 1 neck, 2-4 right shoulder, elbow, wrist, 5-7
+  left ones, 8-10 right hip, knee, ankle, 11-13 left ones, 14 r-eye, 15 l-eye, 16 r-ear,
+  17 l-ear). Read into our ``coco17`` by dropping the neck and reordering
+  (:data:`COCO17_FROM_COCO18`); written back with the neck missing.
+* ``coco17``, ``blazepose33``: the point count and order of our layouts, as they are.
+
+A file with 25 points is ambiguous between ``body25`` and ``body25b``: pass ``layout``
+(Pose2Sim data is ``body25b``); without it ``body25`` is assumed.
+
+With several people in a frame, the subject is followed (:func:`follow_subject`) and the
+bystanders dropped.
+
+TRC (OpenSim marker file): header lines, then rows of Frame#, Time, X1 Y1 Z1, ...; see
+:func:`read_trc`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fgposer.body.keypoints import LAYOUTS
+from fgposer.io.bvh import M_OURS_BVH
+from fgposer.recording import KeypointTrack
+
+# Our coco17 keypoint k is OpenPose COCO-18 point COCO17_FROM_COCO18[k].
+COCO17_FROM_COCO18 = np.array([0, 15, 14, 17, 16, 5, 2, 6, 3, 7, 4, 11, 8, 12, 9, 13, 10])
+COCO18_NECK = 1
+# Layout read into a track -> (number of points in the file, our layout name).
+FILE_LAYOUTS: dict[str, tuple[int, str]] = {
+    "body25": (25, "body25"),
+    "body25b": (25, "body25b"),
+    "coco18": (18, "coco17"),
+    "coco17": (17, "coco17"),
+    "blazepose33": (33, "blazepose33"),
+}
+# Layout assumed from the point count when none is given (25 is ambiguous, see module doc).
+LAYOUT_FROM_COUNT = {25: "body25", 18: "coco18", 17: "coco17", 33: "blazepose33"}
+# Largest frame-to-frame change of the subject's keypoints, in box sizes (see follow_subject).
+DEFAULT_MAX_JUMP = 1.0
+DEFAULT_FPS = 60.0
+
+
+class OpenPoseError(ValueError):
+    """A malformed OpenPose JSON or TRC file; the message names the file."""
+
+
+# --------------------------------------------------------------------------- JSON reading
+
+
+def frame_number(path: str | os.PathLike) -> int:
+    """The frame number in a file's name: its last group of digits (before ``.json``)."""
+    digits = re.findall(r"\d+", Path(path).name.removesuffix(".json"))
+    if not digits:
+        raise OpenPoseError(f"{path}: expected a frame number in the file name, found no digits")
+    return int(digits[-1])
+
+
+def _json_files(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[Path]:
+    if isinstance(source, (str, os.PathLike)):
+        folder = Path(source)
+        if not folder.is_dir():
+            raise OpenPoseError(f"{folder}: expected a folder of OpenPose .json files")
+        files = list(folder.glob("*.json"))
+        if not files:
+            raise OpenPoseError(f"{folder}: expected OpenPose .json files, found none")
+    else:
+        files = [Path(f) for f in source]
+        if not files:
+            raise OpenPoseError("expected at least one OpenPose .json file, got an empty list")
+    numbered = sorted((frame_number(f), f) for f in files)
+    for (n0, f0), (n1, f1) in zip(numbered, numbered[1:], strict=False):
+        if n0 == n1:
+            raise OpenPoseError(f"{f1}: frame number {n1} already used by {f0}")
+    return [f for _, f in numbered]
+
+
+def _read_people(path: Path) -> list[np.ndarray]:
+    """The people of one file: a list of (N, 3) arrays (x px, y px, c), N as in the file."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise OpenPoseError(f"{path}: cannot read as JSON ({exc})") from None
+    people = doc.get("people") if isinstance(doc, dict) else None
+    if not isinstance(people, list):
+        raise OpenPoseError(f"{path}: expected an object with a 'people' list")
+    out = []
+    for i, person in enumerate(people):
+        values = person.get("pose_keypoints_2d") if isinstance(person, dict) else None
+        if not isinstance(values, list) or len(values) % 3:
+            raise OpenPoseError(
+                f"{path}: people[{i}]: expected 'pose_keypoints_2d' as a list of "
+                f"x, y, c triplets, got {values!r:.80}"
+            )
+        try:
+            points = np.array(values, dtype=float).reshape(-1, 3)
+        except (TypeError, ValueError):
+            raise OpenPoseError(
+                f"{path}: people[{i}]: expected numbers in 'pose_keypoints_2d'"
+            ) from None
+        c = points[:, 2]
+        if not np.all(np.isfinite(points)) or np.any((c < 0) | (c > 1)):
+            raise OpenPoseError(
+                f"{path}: people[{i}]: expected finite x, y and confidences in [0, 1]"
+            )
+        out.append(points)
+    return out
+
+
+def _box_size(uv_px: np.ndarray, seen: np.ndarray) -> float:
+    """Larger side (px) of the box around the seen keypoints; 0 if fewer than two."""
+    if seen.sum() < 2:
+        return 0.0
+    extent = uv_px[seen].max(axis=0) - uv_px[seen].min(axis=0)
+    return float(extent.max())
+
+
+def follow_subject(
+    people: Sequence[Sequence[np.ndarray]],
+    initial_uv_px: ArrayLike | None = None,
+    max_jump: float = DEFAULT_MAX_JUMP,
+) -> list[int | None]:
+    """Index of the subject among each frame's people (None where the subject is absent).
+
+    ``people[f]`` lists frame f's people as (K, 3) arrays (u px, v px, c), c = 0 if unseen.
+    In the first frame with anyone the subject is the person with the largest box (larger
+    side of the box around its seen keypoints) or, given ``initial_uv_px`` (2,) px, the one
+    whose box centre is nearest to it. In each later frame it is the person closest to the
+    subject's last detection: median distance over the keypoints seen in both, divided by the
+    last detection's box size. Nobody within ``max_jump`` box sizes (or no keypoint in
+    common) means the subject is absent from that frame.
+    """
+    start = None if initial_uv_px is None else np.asarray(initial_uv_px, dtype=float)
+    chosen: list[int | None] = []
+    previous: np.ndarray | None = None
+    for frame in people:
+        pick = None
+        if frame and previous is None:
+            scores = []
+            for p in frame:
+                seen = p[:, 2] > 0
+                if start is None:
+                    scores.append(-_box_size(p[:, :2], seen))
+                elif seen.any():
+                    box = p[seen, :2]
+                    centre = 0.5 * (box.min(axis=0) + box.max(axis=0))
+                    scores.append(float(np.linalg.norm(centre - start)))
+                else:
+                    scores.append(math.inf)
+            if any(s < math.inf for s in scores):
+                pick = int(np.argmin(scores))
+        elif frame:
+            seen_prev = previous[:, 2] > 0
+            size = max(_box_size(previous[:, :2], seen_prev), 1.0)
+            best = math.inf
+            for i, p in enumerate(frame):
+                common = seen_prev & (p[:, 2] > 0)
+                if not common.any():
+                    continue
+                d = np.median(np.linalg.norm(p[common, :2] - previous[common, :2], axis=1))
+                if d / size < best:
+                    pick, best = i, d / size
+            if best > max_jump:
+                pick = None
+        chosen.append(pick)
+        if pick is not None:
+            previous = frame[pick]
+    return chosen
+
+
+def read_openpose(
+    source: str | os.PathLike | Sequence[str | os.PathLike],
+    layout: str | None = None,
+    fps: float = DEFAULT_FPS,
+    initial_uv_px: ArrayLike | None = None,
+    max_jump: float = DEFAULT_MAX_JUMP,
+) -> KeypointTrack:
+    """Read OpenPose JSON files (a folder, or a list of files) into the subject's track.
+
+    ``layout`` is one of :data:`FILE_LAYOUTS` (``"body25"``, ``"body25b"``, ``"coco18"``, ...)
+    or None to assume it from the point count (25 -> body25). Frames are ordered by the frame
+    number n in the file names and timed ``t_s = n / fps`` (fps in Hz). The subject is chosen
+    and followed as in :func:`follow_subject` (``initial_uv_px`` (2,) px, ``max_jump`` in box
+    sizes). Returns a KeypointTrack (uv_px (F, K, 2) px, conf (F, K)) with uv NaN and conf 0
+    where c = 0 or the subject is absent. Raises OpenPoseError naming the file.
+    """
+    if not (isinstance(fps, (int, float)) and fps > 0 and math.isfinite(fps)):
+        raise OpenPoseError(f"fps: expected a positive frame rate in Hz, got {fps!r}")
+    if layout is not None and layout not in FILE_LAYOUTS:
+        raise OpenPoseError(
+            f"layout: expected one of {', '.join(FILE_LAYOUTS)} or None, got {layout!r}"
+        )
+    files = _json_files(source)
+    people = [_read_people(f) for f in files]
+    n_points = FILE_LAYOUTS[layout][0] if layout is not None else None
+    for path, frame in zip(files, people, strict=True):
+        for i, p in enumerate(frame):
+            if n_points is None:
+                if len(p) not in LAYOUT_FROM_COUNT:
+                    raise OpenPoseError(
+                        f"{path}: people[{i}]: {len(p)} keypoints; expected one of "
+                        f"{sorted(LAYOUT_FROM_COUNT)} (or pass layout)"
+                    )
+                layout, n_points = LAYOUT_FROM_COUNT[len(p)], len(p)
+            elif len(p) != n_points:
+                raise OpenPoseError(
+                    f"{path}: people[{i}]: {len(p)} keypoints; expected {n_points} "
+                    f"({layout or LAYOUT_FROM_COUNT[n_points]})"
+                )
+    if layout is None:
+        raise OpenPoseError(
+            f"{files[0].parent}: nobody in any of the {len(files)} files, so the layout "
+            f"cannot be told from the point count; pass layout"
+        )
+    ours = FILE_LAYOUTS[layout][1]
+    chosen = follow_subject(people, initial_uv_px, max_jump)
+    uvc = np.zeros((len(files), n_points, 3))
+    for f, pick in enumerate(chosen):
+        if pick is not None:
+            uvc[f] = people[f][pick]
+    if layout == "coco18":
+        uvc = uvc[:, COCO17_FROM_COCO18]
+    conf = uvc[..., 2]
+    uv_px = np.where((conf > 0)[..., None], uvc[..., :2], np.nan)
+    t_s = np.array([frame_number(f) for f in files], dtype=float) / fps
+    return KeypointTrack(
+        layout=ours, names=LAYOUTS[ours].names, t_s=t_s, uv_px=uv_px, conf=conf
+    )
+
+
+# --------------------------------------------------------------------------- JSON writing
+
+
+def write_openpose_json(
+    track: KeypointTrack,
+    folder: str | os.PathLike,
+    stem: str,
+    fps: float = DEFAULT_FPS,
+    coco18: bool = True,
+) -> list[Path]:
+    """Write ``track`` as one OpenPose JSON per frame, ``{folder}/{stem}.{n:05d}.json``.
+
+    The frame number is n = t_s * fps (fps in Hz), so :func:`read_openpose` with the same fps
+    gives the times back; t_s must lie on that frame grid. A frame with no seen keypoint has
+    no person; missing keypoints are written ``0, 0, 0``. A coco17 track is written as
+    OpenPose COCO-18 (neck missing) unless ``coco18`` is False. Returns the paths written.
+    """
+    n_float = np.asarray(track.t_s) * fps
+    numbers = np.rint(n_float).astype(int)
+    if np.any(np.abs(n_float - numbers) > 1e-3) or np.any(numbers < 0):
+        raise ValueError(
+            f"t_s: expected non-negative times on the {fps} Hz frame grid (t_s * fps "
+            f"integers), got e.g. t_s[0] * fps = {n_float[0]!r}"
+        )
+    uvc = np.concatenate([np.nan_to_num(track.uv_px), track.conf[..., None]], axis=-1)
+    uvc[track.conf == 0] = 0.0
+    if track.layout == "coco17" and coco18:
+        out = np.zeros((len(uvc), 18, 3))
+        out[:, COCO17_FROM_COCO18] = uvc
+        uvc = out
+    root = Path(folder)
+    root.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for n, points in zip(numbers, uvc, strict=True):
+        people = []
+        if np.any(points[:, 2] > 0):
+            people.append({"person_id": [-1], "pose_keypoints_2d": points.ravel().tolist()})
+        path = root / f"{stem}.{n:05d}.json"
+        path.write_text(json.dumps({"version": 1.3, "people": people}), encoding="utf-8")
+        paths.append(path)
+    return paths
+
+
+# --------------------------------------------------------------------------- TRC
+
+
+@dataclass(frozen=True, eq=False)
+class TrcMarkers:
+    """Markers of a TRC file.
+
+    Attributes:
+        marker_names: (M,) names from the header's Frame# line.
+        frame_numbers: (F,) the Frame# column (Pose2Sim's start at 1).
+        t_s: (F,) the Time column, s.
+        p_trc_m: (F, M, 3) positions in the file's axes (Y up for OpenSim), m; NaN if empty.
+    """
+
+    marker_names: tuple[str, ...]
+    frame_numbers: np.ndarray
+    t_s: np.ndarray
+    p_trc_m: np.ndarray
+
+    @property
+    def p_world_m(self) -> np.ndarray:
+        """(F, M, 3) positions in our Z-up world, m: (x, y, z) = (z', x', y') of the file's
+        Y-up axes, the same map as :data:`fgposer.io.bvh.M_OURS_BVH`."""
+        return self.p_trc_m @ M_OURS_BVH.T
+
+
+_TRC_UNITS_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
+
+
+def read_trc(path: str | os.PathLike) -> TrcMarkers:
+    """Read a TRC marker file: positions converted to m (units mm, cm or m in the header)."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OpenPoseError(f"{path}: cannot read as text ({exc})") from None
+    if len(lines) < 5 or not lines[3].startswith("Frame#"):
+        raise OpenPoseError(
+            f"{path}: expected a TRC header of 5 lines, the 4th starting 'Frame#'"
+        )
+    header = dict(zip(lines[1].split("\t"), lines[2].split("\t"), strict=False))
+    units = header.get("Units", "m").strip()
+    if units not in _TRC_UNITS_M:
+        raise OpenPoseError(
+            f"{path}: Units {units!r}; expected one of {', '.join(_TRC_UNITS_M)}"
+        )
+    names = tuple(n.strip() for n in lines[3].split("\t")[2:] if n.strip())
+    rows = []
+    for i, line in enumerate(lines[5:], start=6):
+        if not line.strip():
+            continue
+        cells = line.split("\t")
+        if len(cells) < 2 + 3 * len(names):
+            cells += [""] * (2 + 3 * len(names) - len(cells))
+        try:
+            rows.append([float(c) if c.strip() else math.nan for c in cells[: 2 + 3 * len(names)]])
+        except ValueError:
+            raise OpenPoseError(f"{path}: line {i}: expected numbers") from None
+    if not rows:
+        raise OpenPoseError(f"{path}: expected rows of Frame#, Time, X1, Y1, Z1, ...; none")
+    data = np.array(rows)
+    return TrcMarkers(
+        marker_names=names,
+        frame_numbers=data[:, 0].astype(int),
+        t_s=data[:, 1],
+        p_trc_m=data[:, 2:].reshape(len(data), len(names), 3) * _TRC_UNITS_M[units],
+    )

@@ -319,6 +319,32 @@ def _detect_camera(args: argparse.Namespace, track):
                                   width / 2.0, height / 2.0)
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from fgposer import camera_calibration as cc
+    from fgposer.sim.cameras import save_camera_rig
+
+    if args.what == "intrinsics":
+        result = cc.calibrate_cli_intrinsics(args.inputs, args.board, args.square)
+        cc.save_intrinsics(result, args.output)
+        print(f"wrote {args.output}: fx {result['K'][0][0]:.1f} px, fy {result['K'][1][1]:.1f} "
+              f"px, RMS reprojection {result['rms_px']:.3f} px over {len(args.inputs)} images")
+    elif args.what == "floor":
+        if args.intrinsics is None or len(args.inputs) != 1:
+            raise ValueError("calibrate floor: expected one IMAGE and --intrinsics TOML")
+        camera = cc.calibrate_cli_floor(args.inputs[0], args.intrinsics, args.board,
+                                        args.square, name=args.name, yaw_deg=args.yaw)
+        save_camera_rig([camera], args.output)
+        print(f"wrote {args.output}: camera {camera.name} at "
+              f"{np.round(camera.position_world, 3).tolist()} m (world z up, floor z = 0)")
+    else:  # import
+        from fgposer.io.calibration_toml import read_calibration_toml
+
+        cameras = list(read_calibration_toml(args.inputs[0]).values())
+        save_camera_rig(cameras, args.output)
+        print(f"wrote {args.output}: {len(cameras)} cameras from {args.inputs[0]}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fgposer.demo import run_demo
 
@@ -413,6 +439,25 @@ def build_parser() -> argparse.ArgumentParser:
     detect.add_argument("--max-frames", type=int, metavar="N")
     detect.add_argument("-o", "--output", required=True, metavar="OUT")
     detect.set_defaults(func=_cmd_detect)
+
+    calib = sub.add_parser("calibrate", help="camera intrinsics, the floor, or an import")
+    calib.add_argument("what", choices=("intrinsics", "floor", "import"),
+                       help="intrinsics: chessboard images; floor: one image of the board lying "
+                            "on the floor (gives T_cam_world, z up, floor z = 0); import: a "
+                            "Pose2Sim/Qualisys TOML")
+    calib.add_argument("inputs", nargs="+", metavar="IMAGE|TOML")
+    calib.add_argument("--board", default="9x6",
+                       help="inner corners, e.g. 9x6; the world starts at the inner corner "
+                            "beside the board's black corner square")
+    calib.add_argument("--square", type=float, default=0.025, metavar="M",
+                       help="square size in metres")
+    calib.add_argument("--intrinsics", metavar="TOML", help="for floor: the intrinsics file")
+    calib.add_argument("--name", default="cam0", help="for floor: the camera's name")
+    calib.add_argument("--yaw", type=float, default=0.0, metavar="DEG",
+                       help="for floor: turn the world about z (180 if the board lies the "
+                            "other way round)")
+    calib.add_argument("-o", "--output", required=True, metavar="TOML")
+    calib.set_defaults(func=_cmd_calibrate)
 
     demo = sub.add_parser("demo", help="simulate a walk and compare the methods on it")
     demo.add_argument("-o", "--output", default="fgposer-demo", metavar="DIR",

@@ -1,0 +1,52 @@
+"""Real video frames through the whole pipeline: ONNX keypoints -> Recording -> estimator.
+
+The Pose2Sim balancing trial's camera 1 with its imported calibration gives real detections;
+the IMUs are simulated (no IMU recording of that subject exists here), so the test checks
+that the pipeline runs and degrades cleanly, not its accuracy.
+"""
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA
+
+from fgposer.estimator.methods import load_method
+from fgposer.estimator.results import write_estimate
+from fgposer.estimator.run import Estimator
+from fgposer.imu import load_sensor_layout
+from fgposer.recording import Recording, Subject, load_recording, save_recording
+from fgposer.sim.noise import load_noise_profile
+from fgposer.sim.simulate import simulate
+from fgposer.sim.walk import WalkParams, make_walk
+
+TRIAL = SHARED_DATA / "pose2sim/S00_Demo_Session/S00_P00_SingleParticipant/S00_P00_T01_BalancingTrial"
+CALIB = SHARED_DATA / "pose2sim/S00_Demo_Session/S00_Calibration/Calib_qualisys.toml"
+
+
+def test_video_and_imus_to_poses(tmp_path):
+    if not TRIAL.is_dir():
+        pytest.skip(f"real video not found at {TRIAL} (../shared/data beside the repository)")
+    from fgposer.detect import MoveNet, detect_video
+    from fgposer.detect.models import find_models_dir
+    from fgposer.io.calibration_toml import read_calibration_toml
+
+    try:
+        find_models_dir()
+    except FileNotFoundError as err:
+        pytest.skip(f"ONNX models not found: {err}")
+    camera = next(iter(read_calibration_toml(CALIB).values()))
+    track = detect_video(TRIAL / "videos/cam01.mp4", MoveNet("lightning"), max_frames=60)
+    assert (track.conf > 0.3).mean() > 0.8
+    walk = make_walk(WalkParams(duration_s=6.0))
+    imus = simulate(walk, load_sensor_layout("totalcapture13"), [],
+                    load_noise_profile("realistic"), seed=0).recording.imus
+    rec = Recording(name="pose2sim-cam01", subject=Subject(height_m=1.75), imus=imus,
+                    cameras={camera.name: camera}, keypoints={camera.name: track},
+                    meta={"event_tpose_end_s": 2.0})
+    root = save_recording(rec, tmp_path / "rec")
+    rec = load_recording(root)
+    est = Estimator(rec, load_method("full"), clock_offset_s=0.0).run()
+    assert len(est.t_s) == 60
+    assert np.isfinite(est.T_online).all() and np.isfinite(est.q_online).all()
+    doc = write_estimate(est, rec, tmp_path / "out")
+    assert doc["frames"] == 60 and "online" not in doc  # no ground truth, no accuracy
+    assert (tmp_path / "out" / "poses_online.csv").is_file()

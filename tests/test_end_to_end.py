@@ -18,8 +18,9 @@ from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import simulate
 from fgposer.sim.walk import WalkParams, make_walk
 
-TRIAL = SHARED_DATA / "pose2sim/S00_Demo_Session/S00_P00_SingleParticipant/S00_P00_T01_BalancingTrial"
-CALIB = SHARED_DATA / "pose2sim/S00_Demo_Session/S00_Calibration/Calib_qualisys.toml"
+SESSION = SHARED_DATA / "pose2sim/S00_Demo_Session"
+TRIAL = SESSION / "S00_P00_SingleParticipant/S00_P00_T01_BalancingTrial"
+CALIB = SESSION / "S00_Calibration/Calib_qualisys.toml"
 
 
 def test_video_and_imus_to_poses(tmp_path):

@@ -153,3 +153,17 @@ def test_unknown_method_is_a_clear_error(tmp_path):
     bad.write_text('backend = "per-frame"\nsolver = "isam2"\n')
     with pytest.raises(ValueError, match="solver: expected one of"):
         load_method(bad)
+
+
+def test_imu_only_recording_runs_every_backend(sim, walk, calibration):
+    """No camera at all: the per-frame and window backends go on (a numerically singular
+    window is restarted, never a traceback)."""
+    from dataclasses import replace
+
+    blind = replace(sim.recording, cameras={}, keypoints={})
+    for name in ("imu-only", "fixed-lag"):
+        est = Estimator(blind, load_method(name), walk.skeleton, calibration).run()
+        assert np.isfinite(est.T_online).all()
+        if est.T_smoothed is not None:
+            assert np.isfinite(est.T_smoothed).all()
+            assert np.allclose(est.T_smoothed[:, 3], [0, 0, 0, 1])

@@ -117,20 +117,26 @@ class Estimator:
                 T_init, q_init = T_on[f - 1] @ step, 2.0 * q_on[f - 1] - q_on[f - 2]
             else:
                 T_init, q_init = T_prev, q_prev
-            if method.temporal:
-                estimate = backend.add(f, all_factors, T_init, q_init, anchor)
-                anchor = None
-                T_f, q_f = estimate.atPose3(X(f)).matrix(), estimate.atVector(Q(f))
-            else:
-                T_f, q_f, estimate = backend.solve(f, all_factors, T_init, q_init)
+            failed = False
+            try:
+                if method.temporal:
+                    estimate = backend.add(f, all_factors, T_init, q_init, anchor)
+                    anchor = None
+                    T_f, q_f = estimate.atPose3(X(f)).matrix(), estimate.atVector(Q(f))
+                else:
+                    T_f, q_f, estimate = backend.solve(f, all_factors, T_init, q_init)
+            except RuntimeError:  # GTSAM: an indeterminate (numerically singular) system
+                failed = True
+                T_f, q_f = last_good
+                estimate = None
             solve_ms[f] = 1e3 * (time.perf_counter() - start)
 
             total = 0.0
-            for term in TERMS:
+            for term in TERMS if estimate is not None else ():
                 c = float(sum(x.error(estimate) for x in factors[term]))
                 costs[term][f] = c
                 total += c
-            diverged = _jumped(T_prev, T_f) or not np.isfinite(q_f).all() or (
+            diverged = failed or _jumped(T_prev, T_f) or not np.isfinite(q_f).all() or (
                 len(cost_history) > 30 and total > MAX_COST_RATIO * np.median(cost_history))
             if diverged:
                 # restart from the last good frame: its estimate becomes this frame's start
@@ -141,11 +147,13 @@ class Estimator:
                     backend = FixedLag(method, self.dt_s)
                     estimate = backend.add(f, [], T_f, q_f, (T_f, q_f, 0.05))
                     window_start = f
+                else:
+                    estimate = None
             else:
                 cost_history.append(total)
                 last_good = (T_f, q_f)
             T_on[f], q_on[f], flags[f] = T_f, q_f, frame_flags
-            if method.temporal:
+            if method.temporal and estimate is not None:
                 back = f - method.lag
                 if back >= window_start:
                     T_sm[back] = estimate.atPose3(X(back)).matrix()
@@ -165,13 +173,19 @@ class Estimator:
                                       meas.layout)
             if progress is not None:
                 progress(f + 1, F)
+        if T_sm is not None:  # frames a restart left without a smoothed value keep the online
+            missing = T_sm[:, 3, 3] == 0.0
+            T_sm[missing], q_sm[missing] = T_on[missing], q_on[missing]
         return Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
                         solve_ms, self.calibration, skel, diagnostics, meas)
 
     @staticmethod
     def _smoothed_flush(backend: FixedLag, T_sm, q_sm, f: int) -> None:
         """Before a restart: keep the window's current values as its frames' smoothed ones."""
-        estimate = backend.smoother.calculateEstimate()
+        try:
+            estimate = backend.smoother.calculateEstimate()
+        except RuntimeError:  # the smoother that failed may have nothing left to give
+            return
         for g in backend.frames:
             if g < f and estimate.exists(X(g)):
                 T_sm[g] = estimate.atPose3(X(g)).matrix()

@@ -200,7 +200,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
     offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
-    estimator = Estimator(rec, method, clock_offset_s=offset)
+    estimator = Estimator(rec, method, clock_offset_s=offset, reference=args.reference)
     calib = estimator.calibration
     print(f"calibrated: T-pose {calib.tpose_window_s[0]:.2f}-{calib.tpose_window_s[1]:.2f} s, "
           f"clock offset {1e3 * calib.clock_offset_s:.1f} ms "
@@ -404,6 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", metavar="PATH", help="weights TOML (e.g. from fgposer tune)")
     run.add_argument("--clock-offset-ms", type=float, metavar="MS",
                      help="IMU clock minus camera clock, instead of the foot-stamp estimate")
+    run.add_argument("--reference", metavar="SENSOR",
+                     help="the IMU strapped along its bone's axes (default: the one on the "
+                          "pelvis); it fixes the subject's heading at calibration")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
     run.add_argument("--no-rrd", action="store_true", help="do not write OUT/timeline.rrd")
     run.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")

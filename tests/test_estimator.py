@@ -167,3 +167,12 @@ def test_imu_only_recording_runs_every_backend(sim, walk, calibration):
         if est.T_smoothed is not None:
             assert np.isfinite(est.T_smoothed).all()
             assert np.allclose(est.T_smoothed[:, 3], [0, 0, 0, 1])
+
+
+def test_reference_sensor_is_found_by_its_segment(sim, walk):
+    from dataclasses import replace
+
+    renamed = {("sacrum" if k == "pelvis" else k): v for k, v in sim.recording.imus.items()}
+    rec = replace(sim.recording, imus=renamed)
+    estimator = Estimator(rec, load_method("full"), walk.skeleton)
+    assert estimator.calibration.report["reference"] == "sacrum"

@@ -70,11 +70,16 @@ class Estimator:
     """Online estimation of a recording, frame by frame, with either backend."""
 
     def __init__(self, rec: Recording, method: MethodConfig, skeleton: Skeleton | None = None,
-                 calibration: Calibration | None = None, clock_offset_s: float | None = None):
+                 calibration: Calibration | None = None, clock_offset_s: float | None = None,
+                 reference: str | None = None):
+        """``reference``: the sensor strapped along its bone (default: the recording's
+        ``meta["sensor_reference"]``, else the sensor on the pelvis)."""
         self.rec = rec
         self.method = method
         self.skeleton = skeleton or Skeleton.from_height(rec.subject.height_m)
-        reference = rec.meta.get("sensor_reference", "pelvis")
+        on_pelvis = [name for name, imu in rec.imus.items() if imu.segment == "pelvis"]
+        reference = reference or rec.meta.get("sensor_reference") or (
+            on_pelvis[0] if on_pelvis else None)
         self.calibration = calibration or calibrate(rec, self.skeleton,
                                                     layout_reference=reference,
                                                     clock_offset_s=clock_offset_s)

@@ -345,6 +345,26 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from fgposer.bench import run_suite, suite
+
+    seqs = suite(args.data, quick=args.quick, cameras=args.cameras, seed=args.seed)
+    if args.config:
+        from dataclasses import replace
+
+        seqs = [replace(s, weights=args.config) for s in seqs]
+    out = Path(args.output)
+    result = run_suite(seqs, out / "cache", jobs=args.jobs, progress=_progress("bench"))
+    text = (f"# fgposer bench{' --quick' if args.quick else ''}\n\n"
+            f"seed {args.seed}, realistic noise, 13 IMUs, {args.cameras} camera(s), "
+            f"{len(seqs)} sequences\n\n" + result.markdown())
+    (out / "tables.md").write_text(text)
+    (out / "results.json").write_text(json.dumps(result.results, indent=1))
+    print(text)
+    print(f"wrote {out}/tables.md and {out}/results.json")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fgposer.demo import run_demo
 
@@ -461,6 +481,18 @@ def build_parser() -> argparse.ArgumentParser:
                             "other way round)")
     calib.add_argument("-o", "--output", required=True, metavar="TOML")
     calib.set_defaults(func=_cmd_calibrate)
+
+    bench = sub.add_parser("bench", help="the benchmark suite: Table 1 on real motion")
+    bench.add_argument("--quick", action="store_true", help="a short walk, two clips, three "
+                       "methods (a few minutes)")
+    bench.add_argument("--data", default="../shared/data", metavar="DIR",
+                       help="folder with bvh/ (default ../shared/data)")
+    bench.add_argument("--cameras", type=int, default=1)
+    bench.add_argument("--seed", type=int, default=1)
+    bench.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
+    bench.add_argument("--config", metavar="TOML", help="weights for every method")
+    bench.add_argument("-o", "--output", default="bench-out", metavar="OUT")
+    bench.set_defaults(func=_cmd_bench)
 
     demo = sub.add_parser("demo", help="simulate a walk and compare the methods on it")
     demo.add_argument("-o", "--output", default="fgposer-demo", metavar="DIR",

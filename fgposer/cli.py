@@ -365,6 +365,25 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    try:
+        import optuna  # noqa: F401
+    except ModuleNotFoundError:
+        raise ValueError("tune needs Optuna: pip install 'fgposer[tune]'") from None
+    from fgposer.tune import tune, tuning_split, write_weights
+
+    split = tuning_split(quick=args.quick)
+    best, value, trials = tune(args.method, split, args.trials, args.storage, args.study,
+                               seed=args.seed, workdir=Path(args.output).parent / "tune-trials",
+                               progress=_progress("tune"))
+    note = (f"method {args.method}, {trials} trials in study {args.study!r}, mean global "
+            f"MPJPE {value:.2f} cm on {len(split)} tuning walks (none of them reported)")
+    write_weights(best, args.output, note)
+    print(f"wrote {args.output}: {note}")
+    print(f"use it: fgposer run DIR --method {args.method} --config {args.output}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fgposer.demo import run_demo
 
@@ -493,6 +512,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--config", metavar="TOML", help="weights for every method")
     bench.add_argument("-o", "--output", default="bench-out", metavar="OUT")
     bench.set_defaults(func=_cmd_bench)
+
+    tune = sub.add_parser("tune", help="tune the weights with Optuna's TPE (as the paper did)")
+    tune.add_argument("--method", default="full")
+    tune.add_argument("--trials", type=int, default=30)
+    tune.add_argument("--storage", default="sqlite:///fgposer-tune.db",
+                      help="any Optuna storage URL (default a local SQLite file)")
+    tune.add_argument("--study", default="fgposer", help="study name (continued if it exists)")
+    tune.add_argument("--seed", type=int, default=0)
+    tune.add_argument("--quick", action="store_true", help="one tuning walk instead of three")
+    tune.add_argument("-o", "--output", default="tuned.toml", metavar="TOML")
+    tune.set_defaults(func=_cmd_tune)
 
     demo = sub.add_parser("demo", help="simulate a walk and compare the methods on it")
     demo.add_argument("-o", "--output", default="fgposer-demo", metavar="DIR",

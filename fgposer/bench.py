@@ -38,6 +38,8 @@ class Sequence:
     noise: str = "realistic"
     methods: tuple[tuple[str, int | None], ...] = METHOD_ROWS
     weights: str | None = None  # a weights TOML for every method (e.g. from fgposer tune)
+    series: bool = False  # also keep per-frame and per-joint errors (for the plots)
+    drop_sensors: tuple[str, ...] = ()  # sensors taken off the layout (fewer-IMU runs)
 
     def key(self) -> str:
         """Cache key: the spec, the weights file's content and fgposer's version."""
@@ -90,17 +92,34 @@ def run_sequence(seq: Sequence) -> dict:
     from fgposer.sim.simulate import simulate
 
     motion = _motion(seq)
-    sim = simulate(motion, load_sensor_layout(seq.sensors),
-                   cameras_for_motion(motion, seq.cameras), load_noise_profile(seq.noise),
-                   seq.seed)
-    out = {"sequence": seq.name, "duration_s": motion.duration_s, "methods": {}}
+    layout = load_sensor_layout(seq.sensors)
+    if seq.drop_sensors:
+        layout = layout.without(*seq.drop_sensors)
+    sim = simulate(motion, layout, cameras_for_motion(motion, seq.cameras),
+                   load_noise_profile(seq.noise), seq.seed)
+    out = {"sequence": seq.name, "duration_s": motion.duration_s, "methods": {},
+           "imus": len(layout)}
     calibration = None
     for name, lag in seq.methods:
         estimator = Estimator(sim.recording, load_method(name, config=seq.weights, lag=lag),
                               motion.skeleton, calibration)
         calibration = estimator.calibration
         label = name if lag is None else f"{name} L{lag}"
-        out["methods"][label] = metrics(estimator.run(), sim.recording)
+        est = estimator.run()
+        out["methods"][label] = doc = metrics(est, sim.recording)
+        if seq.series:
+            from fgposer.estimator.results import truth_frames
+            from fgposer.metrics import evaluate
+
+            idx = truth_frames(sim.recording, est.t_s)
+            m = evaluate(motion.skeleton, est.T_online, est.q_online,
+                         sim.recording.truth.T_world_pelvis[idx],
+                         sim.recording.truth.joint_angles[idx],
+                         list(sim.recording.sensor_segments().values()), 60.0)
+            doc["per_frame_mpjpe_cm"] = np.round(m.per_frame_mpjpe_cm, 2).tolist()
+            doc["per_joint_mpjpe_cm"] = {k: round(float(v), 2)
+                                         for k, v in m.per_joint_mpjpe_cm.items()}
+            doc["t_s"] = np.round(est.t_s, 4).tolist()
     out["clock_offset_ms"] = 1e3 * calibration.clock_offset_s
     return out
 
@@ -180,3 +199,113 @@ def run_suite(seqs: list[Sequence], cache_dir: str | Path, jobs: int = 2,
                 if progress:
                     progress(done, len(seqs))
     return BenchResult([results[s.name] for s in seqs])
+
+
+# --------------------------------------------------------------------------- sweeps and plots
+
+IMU_COUNTS = {13: (), 12: ("head",), 10: ("head", "l_upper_arm", "r_upper_arm"),
+              8: ("head", "l_upper_arm", "r_upper_arm", "l_thigh", "r_thigh")}
+OUTLIER_RATES = (0.0, 0.05, 0.1, 0.2, 0.3)
+LAGS = (1, 2, 5, 10, 20)
+
+
+def sweeps(workdir: str | Path, seed: int = 1, seconds: float = 30.0) -> dict[str, list]:
+    """The figure sweeps on a procedural walk: the number of IMUs (13/12/10/8 from the
+    TotalCapture layout, the paper's Fig. 4b, and the sparse 6), the keypoint outlier rate,
+    and the lag; plus one run with per-frame and per-joint series (Figs. 3a and 4a)."""
+    from fgposer.config import config_path, load_toml
+
+    walk = f"walk:circle:{seconds:g}"
+    rows = (("imu-only", None), ("full", None), ("fixed-lag", 10))
+    out: dict[str, list] = {
+        "series": [Sequence(f"series-{seconds:g}s", walk, seed, methods=rows, series=True)],
+        "imus": [Sequence(f"imus-{n}", walk, seed, methods=rows[1:], drop_sensors=drop)
+                 for n, drop in IMU_COUNTS.items()]
+        + [Sequence("imus-6", walk, seed, sensors="sparse6", methods=rows[1:])],
+        "lag": [Sequence("lag", walk, seed, methods=tuple(("fixed-lag", L) for L in LAGS))],
+    }
+    base = load_toml(config_path("noise/realistic.toml"))
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    out["outliers"] = []
+    for rate in OUTLIER_RATES:
+        doc = {**base, "name": f"realistic-outliers-{rate:g}",
+               "keypoints": {**base["keypoints"], "outlier_rate": rate}}
+        import tomli_w
+
+        path = workdir / f"noise-outliers-{rate:g}.toml"
+        path.write_text(tomli_w.dumps(doc))
+        out["outliers"].append(Sequence(f"outliers-{rate:g}", walk, seed, noise=str(path),
+                                        methods=(("full-w1", None),) + rows[1:]))
+    return out
+
+
+def plot_sweeps(results: dict[str, BenchResult], out: str | Path) -> list[Path]:
+    """PNG figures: error over time (Fig. 3a), per joint (Fig. 4a), against the number of
+    IMUs (Fig. 4b), against the outlier rate, and error and ms per frame against the lag."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        paths.append(out / name)
+
+    series = results["series"].results[0]["methods"]
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for label, doc in series.items():
+        ax.plot(doc["t_s"], doc["per_frame_mpjpe_cm"], label=label, lw=1)
+    ax.set(xlabel="time (s)", ylabel="global MPJPE (cm)", yscale="log",
+           title="Per-frame error (cf. the paper's Fig. 3a)")
+    ax.legend()
+    save(fig, "error_over_time.png")
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    joints = list(next(iter(series.values()))["per_joint_mpjpe_cm"])
+    width = 0.8 / len(series)
+    for i, (label, doc) in enumerate(series.items()):
+        ax.bar(np.arange(len(joints)) + i * width, [doc["per_joint_mpjpe_cm"][j] for j in joints],
+               width, label=label)
+    ax.set_xticks(np.arange(len(joints)) + 0.4 - width / 2, joints, rotation=60, fontsize=7)
+    ax.set(ylabel="MPJPE (cm)", title="Per-joint error (cf. Fig. 4a)")
+    ax.legend()
+    save(fig, "error_per_joint.png")
+
+    def sweep_plot(key, xs, xlabel, name, title):
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        by_method: dict[str, list] = {}
+        for r in results[key].results:
+            for label, doc in r["methods"].items():
+                by_method.setdefault(label, []).append(doc["online"]["global_mpjpe_cm"])
+        for label, ys in by_method.items():
+            ax.plot(xs, ys, "o-", label=label)
+        ax.set(xlabel=xlabel, ylabel="global MPJPE (cm)", title=title)
+        ax.legend()
+        save(fig, name)
+
+    sweep_plot("imus", [r["imus"] for r in results["imus"].results], "IMUs",
+               "error_vs_imus.png", "Error against the number of IMUs (cf. Fig. 4b)")
+    sweep_plot("outliers", list(OUTLIER_RATES), "keypoint outlier rate",
+               "error_vs_outliers.png", "Error against keypoint outliers")
+
+    lag = results["lag"].results[0]["methods"]
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(LAGS, [lag[f"fixed-lag L{L}"]["online"]["global_mpjpe_cm"] for L in LAGS], "o-",
+            label="online")
+    ax.plot(LAGS, [lag[f"fixed-lag L{L}"]["smoothed"]["global_mpjpe_cm"] for L in LAGS], "s-",
+            label="smoothed")
+    ax.set(xlabel="lag (frames)", ylabel="global MPJPE (cm)", title="Fixed-lag: the lag")
+    ax2 = ax.twinx()
+    ax2.plot(LAGS, [lag[f"fixed-lag L{L}"]["speed"]["ms_per_frame_median"] for L in LAGS],
+             "k--", label="ms/frame")
+    ax2.set_ylabel("ms per frame (median)")
+    ax.legend(loc="upper left")
+    save(fig, "lag.png")
+    return paths

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 from importlib.metadata import PackageNotFoundError, version
@@ -346,22 +347,41 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from fgposer.bench import run_suite, suite
+    from dataclasses import replace
 
-    seqs = suite(args.data, quick=args.quick, cameras=args.cameras, seed=args.seed)
-    if args.config:
-        from dataclasses import replace
+    from fgposer.bench import plot_sweeps, run_suite, suite, sweeps
 
-        seqs = [replace(s, weights=args.config) for s in seqs]
     out = Path(args.output)
-    result = run_suite(seqs, out / "cache", jobs=args.jobs, progress=_progress("bench"))
-    text = (f"# fgposer bench{' --quick' if args.quick else ''}\n\n"
-            f"seed {args.seed}, realistic noise, 13 IMUs, {args.cameras} camera(s), "
-            f"{len(seqs)} sequences\n\n" + result.markdown())
+    counts = [int(c) for c in str(args.cameras).split(",")]
+    parts = [f"# fgposer bench{' --quick' if args.quick else ''}\n",
+             f"Command: `fgposer bench {' '.join(sys.argv[2:])}`\n",
+             f"Seed {args.seed}, realistic noise, 13 IMUs (TotalCapture layout); "
+             f"{platform.machine()} machine, {os.cpu_count()} cores, {args.jobs} processes.\n"]
+    everything = {}
+    for n in counts:
+        seqs = suite(args.data, quick=args.quick, cameras=n, seed=args.seed)
+        if args.config:
+            seqs = [replace(s, weights=args.config) for s in seqs]
+        result = run_suite(seqs, out / "cache", jobs=args.jobs,
+                           progress=_progress(f"bench, {n} camera(s)"))
+        everything[f"cameras_{n}"] = result.results
+        parts.append(f"\n## {n} camera(s), {len(seqs)} sequences\n\n" + result.markdown())
+    if args.figures:
+        sweep_sets = sweeps(out / "sweeps", seed=args.seed,
+                            seconds=15.0 if args.quick else 30.0)
+        results = {key: run_suite(seqs, out / "cache", jobs=args.jobs,
+                                  progress=_progress(f"sweep {key}"))
+                   for key, seqs in sweep_sets.items()}
+        paths = plot_sweeps(results, out / "figures")
+        parts.append("\n## Figures\n\n" + "\n".join(
+            f"![{p.stem}](figures/{p.name})" for p in paths) + "\n")
+        everything["sweeps"] = {k: r.results for k, r in results.items()}
+    text = "\n".join(parts)
     (out / "tables.md").write_text(text)
-    (out / "results.json").write_text(json.dumps(result.results, indent=1))
+    (out / "results.json").write_text(json.dumps(everything, indent=1))
     print(text)
-    print(f"wrote {out}/tables.md and {out}/results.json")
+    print(f"wrote {out}/tables.md, {out}/results.json" + (f" and {out}/figures/"
+                                                          if args.figures else ""))
     return 0
 
 
@@ -506,7 +526,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "methods (a few minutes)")
     bench.add_argument("--data", default="../shared/data", metavar="DIR",
                        help="folder with bvh/ (default ../shared/data)")
-    bench.add_argument("--cameras", type=int, default=1)
+    bench.add_argument("--cameras", default="1", metavar="N[,M]",
+                       help="camera counts, e.g. 1,2,4 (the paper's Table 2 extension)")
+    bench.add_argument("--figures", action="store_true",
+                       help="also the sweeps and plots (IMUs, outliers, lag, per frame/joint)")
     bench.add_argument("--seed", type=int, default=1)
     bench.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     bench.add_argument("--config", metavar="TOML", help="weights for every method")

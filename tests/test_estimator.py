@@ -176,3 +176,9 @@ def test_reference_sensor_is_found_by_its_segment(sim, walk):
     rec = replace(sim.recording, imus=renamed)
     estimator = Estimator(rec, load_method("full"), walk.skeleton)
     assert estimator.calibration.report["reference"] == "sacrum"
+
+
+@pytest.mark.parametrize("lag", [1, 2])
+def test_short_lags_run(sim, walk, calibration, lag):
+    est = run(sim, walk, calibration, "fixed-lag", lag=lag)
+    assert np.isfinite(est.T_smoothed).all()

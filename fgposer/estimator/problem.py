@@ -202,7 +202,8 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
         add("anchor", anchor_factor(cache, f, np.array([segment]), offset[None],
                                     (p_world * [1.0, 1.0, 0.0])[None],
                                     np.array([confidence[side]]), W.anchor))
-    if method.temporal and f - 2 >= window_start:
+    # three-frame terms need frame f-2 still in the window (a lag of 2 or more)
+    if method.temporal and f - 2 >= window_start and method.lag >= 2:
         add("smoothness", smoothness_factor(f - 1, skel.n_dof, dt_s, W.smoothness))
         use = np.ones(len(meas.imu_segments), dtype=bool)
         if W.imu_acceleration.trunk_only:

@@ -37,3 +37,29 @@ def test_a_changed_spec_is_a_new_cache_entry():
     assert a.key() != Sequence("x", "walk:circle:7", seed=9).key()
     assert a.key() == Sequence("x", "walk:circle:7").key()
     assert BenchResult([]).speed_table().startswith("| method |")
+
+
+def test_sweeps_are_specified_and_plotted(tmp_path):
+    from fgposer.bench import IMU_COUNTS, LAGS, OUTLIER_RATES, plot_sweeps, sweeps
+    from fgposer.sim.noise import load_noise_profile
+
+    specs = sweeps(tmp_path, seed=3, seconds=10)
+    assert [s.name for s in specs["imus"]] == [f"imus-{n}" for n in IMU_COUNTS] + ["imus-6"]
+    for seq, rate in zip(specs["outliers"], OUTLIER_RATES, strict=True):
+        assert load_noise_profile(seq.noise).keypoints.outlier_rate == rate
+    assert specs["series"][0].series
+
+    def doc(v):
+        return {"online": {"global_mpjpe_cm": v}, "smoothed": {"global_mpjpe_cm": v - 1},
+                "speed": {"ms_per_frame_median": v / 10}, "t_s": [0.0, 0.1],
+                "per_frame_mpjpe_cm": [v, v + 1], "per_joint_mpjpe_cm": {"pelvis": v}}
+
+    fake = {
+        "series": BenchResult([{"methods": {"full": doc(5.0), "imu-only": doc(9.0)}}]),
+        "imus": BenchResult([{"imus": n, "methods": {"full": doc(20.0 - n)}}
+                             for n in (13, 12, 10, 8, 6)]),
+        "outliers": BenchResult([{"methods": {"full": doc(5.0 + r)}} for r in OUTLIER_RATES]),
+        "lag": BenchResult([{"methods": {f"fixed-lag L{L}": doc(5.0 + L) for L in LAGS}}]),
+    }
+    paths = plot_sweeps(fake, tmp_path / "figures")
+    assert len(paths) == 5 and all(p.stat().st_size > 1000 for p in paths)

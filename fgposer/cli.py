@@ -160,7 +160,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _progress(label: str):
+def _progress(label: str, unit: str = "frame"):
     from tqdm import tqdm
 
     bar = None
@@ -168,7 +168,7 @@ def _progress(label: str):
     def update(done: int, total: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(total=total, desc=label, unit="frame", file=sys.stderr,
+            bar = tqdm(total=total, desc=label, unit=unit, file=sys.stderr,
                        dynamic_ncols=True, leave=True)
         bar.update(done - bar.n)
         if done == total:
@@ -363,14 +363,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.config:
             seqs = [replace(s, weights=args.config) for s in seqs]
         result = run_suite(seqs, out / "cache", jobs=args.jobs,
-                           progress=_progress(f"bench, {n} camera(s)"))
+                           progress=_progress(f"bench, {n} camera(s)", "sequence"))
         everything[f"cameras_{n}"] = result.results
         parts.append(f"\n## {n} camera(s), {len(seqs)} sequences\n\n" + result.markdown())
     if args.figures:
         sweep_sets = sweeps(out / "sweeps", seed=args.seed,
                             seconds=15.0 if args.quick else 30.0)
         results = {key: run_suite(seqs, out / "cache", jobs=args.jobs,
-                                  progress=_progress(f"sweep {key}"))
+                                  progress=_progress(f"sweep {key}", "sequence"))
                    for key, seqs in sweep_sets.items()}
         paths = plot_sweeps(results, out / "figures")
         parts.append("\n## Figures\n\n" + "\n".join(
@@ -395,7 +395,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     split = tuning_split(quick=args.quick)
     best, value, trials = tune(args.method, split, args.trials, args.storage, args.study,
                                seed=args.seed, workdir=Path(args.output).parent / "tune-trials",
-                               progress=_progress("tune"))
+                               progress=_progress("tune", "trial"))
     note = (f"method {args.method}, {trials} trials in study {args.study!r}, mean global "
             f"MPJPE {value:.2f} cm on {len(split)} tuning walks (none of them reported)")
     write_weights(best, args.output, note)

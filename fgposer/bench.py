@@ -46,8 +46,23 @@ class Sequence:
         spec = asdict(self)
         if self.weights:
             spec["weights_text"] = Path(self.weights).read_text()
+        if not self.noise.isidentifier():  # a profile file: its content, not its name
+            spec["noise_text"] = Path(self.noise).read_text() if Path(self.noise).is_file() \
+                else self.noise
         spec["version"] = fgposer.__version__
+        spec["configs"] = _configs_digest()  # shipped weights, presets, profiles, layouts
         return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _configs_digest() -> str:
+    from fgposer.config import config_path
+
+    root = config_path("factors.toml").parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.toml")):
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
 
 
 def suite(data_dir: str | Path = "../shared/data", quick: bool = False, cameras: int = 1,

@@ -140,17 +140,6 @@ def exp_so3(omega: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
 
-def exp_so3_and_left_jacobian(omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exp(omega) and J_l(omega) (..., 3, 3) together, sharing their coefficients."""
-    omega = np.asarray(omega, dtype=float)
-    theta = np.sqrt(np.einsum("...i,...i->...", omega, omega))
-    a, b, c = _angle_coefficients(theta)
-    W = hat(omega)
-    W2 = W @ W
-    a, b, c = a[..., None, None], b[..., None, None], c[..., None, None]
-    return np.eye(3) + a * W + b * W2, np.eye(3) + b * W + c * W2
-
-
 def log_so3(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3), angle in [0, pi].
 

@@ -233,7 +233,7 @@ def test_contact_confidence_and_lower_foot(frame):
     c = contact_confidence(np.array([[0.0, 0.0, 0.0], [0.0, 3.0, 4.0], [0.0, 0.0, 20.0]]),
                            5.0, 1e-6)
     np.testing.assert_allclose(c, [1.0, 1.0, 0.25], rtol=1e-6)
-    delta = lower_foot(forward_kinematics(frame.motion.skeleton, *frame.state()))
+    delta = lower_foot(forward_kinematics(frame.motion.skeleton, *frame.state()).lowest_sole_z)
     assert sorted(delta.values()) == [0.0, 1.0]
 
 

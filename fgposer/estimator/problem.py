@@ -12,7 +12,7 @@ from fgposer.camera import Camera
 from fgposer.estimator.measurements import Measurements
 from fgposer.estimator.methods import MethodConfig
 from fgposer.factors.anchor import anchor_factor
-from fgposer.factors.contact import contact_confidence, contact_factor
+from fgposer.factors.contact import contact_confidence, contact_factor, lower_foot
 from fgposer.factors.floor import floor_factor
 from fgposer.factors.frame import FrameCache
 from fgposer.factors.imu_acceleration import imu_acceleration_factor
@@ -136,8 +136,7 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
     add("rom", rom_factor(f, skel.rom_rad, W.rom))
 
     confidence = foot_confidence(meas, f, method)
-    lower = {"l": float(prev.lowest_z["l"] < prev.lowest_z["r"]),
-             "r": float(prev.lowest_z["r"] <= prev.lowest_z["l"])}
+    lower = lower_foot(prev.lowest_z)
     if diagnostics is not None:
         diagnostics["contact_confidence"] = np.array([confidence["l"], confidence["r"]])
         diagnostics["lower_foot"] = np.array([lower["l"], lower["r"]])

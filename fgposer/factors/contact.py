@@ -13,7 +13,6 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fgposer.body import Pose
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
 from fgposer.factors.robust import cauchy_k, cauchy_rows
@@ -27,9 +26,12 @@ def contact_confidence(acc_free_m_s2: np.ndarray, beta_g_m_s2: float,
     return np.minimum(1.0, beta_g_m_s2 / (norm + epsilon_m_s2))
 
 
-def lower_foot(pose: Pose) -> dict[str, float]:
-    """delta_g: 1.0 for the foot whose lowest sole point is lower than the other's, else 0."""
-    z = pose.lowest_sole_z
+def lower_foot(z: dict[str, float]) -> dict[str, float]:
+    """delta_g: 1.0 for the foot whose lowest sole point is lower than the other's, else 0.
+
+    Args:
+        z: side -> lowest sole point height (m), as ``Pose.lowest_sole_z`` gives it.
+    """
     return {"l": float(z["l"] < z["r"]), "r": float(z["r"] <= z["l"])}
 
 

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 
 from fgposer.camera import Camera
 from fgposer.config import load_toml
-from fgposer.geometry import check_finite, check_shape
+from fgposer.geometry import check_finite, check_shape, rotation_z
 
 # Fewest board views calibrate_intrinsics accepts: each view gives 8 constraints on the
 # homography, and two are needed for four intrinsics; a third makes distortion observable.
@@ -209,11 +209,6 @@ def calibrate_intrinsics(
 # --------------------------------------------------------------------------- floor
 
 
-def _rotation_z(yaw_deg: float) -> np.ndarray:
-    c, s = np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg))
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def calibrate_floor(
     image: ImageLike,
     K: ArrayLike,
@@ -273,7 +268,7 @@ def calibrate_floor(
     t_cam_board = tvec.ravel()
     p_board_cam = -R_cam_board.T @ t_cam_board
     R_board_up = _R_FLIP_ABOUT_X if p_board_cam[2] < 0 else np.eye(3)
-    R_up_world = _rotation_z(yaw_deg)
+    R_up_world = rotation_z(np.deg2rad(yaw_deg))
     # T_cam_world = T_cam_board T_board_up T_up_world, with T_up_world = (R_z(yaw), offset).
     R_cam_up = R_cam_board @ R_board_up
     R_cam_world = R_cam_up @ R_up_world

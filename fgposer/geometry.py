@@ -333,3 +333,25 @@ def matrix_to_euler(R: np.ndarray, order: str = "XYZ") -> np.ndarray:
     a = np.where(locked, a_locked, a)
     c = np.where(locked, 0.0, c)
     return np.stack([a, b, c], axis=-1)
+
+
+# --------------------------------------------------------------------------- about vertical
+
+
+def rotation_z(angle_rad: np.ndarray | float) -> np.ndarray:
+    """Rotations (..., 3, 3) about z by ``angle_rad`` (...,) rad (exactly I for angle 0)."""
+    angle_rad = np.asarray(angle_rad, dtype=float)
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    R = np.zeros(angle_rad.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, -s, s, c
+    R[..., 2, 2] = 1.0
+    return R
+
+
+def yaw_of(R: np.ndarray) -> np.ndarray:
+    """Angle (...,) rad of the rotation about z closest (Frobenius) to R (..., 3, 3).
+
+    It maximises tr(Rz(psi)^T R) = cos(psi) (R00 + R11) + sin(psi) (R10 - R01).
+    """
+    R = np.asarray(R, dtype=float)
+    return np.arctan2(R[..., 1, 0] - R[..., 0, 1], R[..., 0, 0] + R[..., 1, 1])

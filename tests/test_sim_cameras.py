@@ -7,6 +7,7 @@ import pytest
 
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.config import config_path
+from fgposer.geometry import rotation_z
 from fgposer.sim.cameras import (
     RING_FIRST_AZIMUTH_DEG,
     RING_HEIGHT_M,
@@ -24,11 +25,6 @@ from fgposer.sim.motion import Motion
 @pytest.fixture(scope="module")
 def skel() -> Skeleton:
     return Skeleton.from_height(1.75)
-
-
-def rotation_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def azimuth_deg(camera) -> float:

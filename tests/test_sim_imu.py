@@ -6,14 +6,13 @@ import numpy as np
 import pytest
 
 from fgposer.body import Skeleton
-from fgposer.geometry import exp_so3, log_so3, quat_wxyz_to_matrix
+from fgposer.geometry import exp_so3, log_so3, quat_wxyz_to_matrix, rotation_z
 from fgposer.imu import load_sensor_layout
 from fgposer.recording import ImuStream
 from fgposer.sim.imu import (
     GRAVITY_M_S2,
     ImuSimTruth,
     random_rotation,
-    rotation_z,
     sensor_placement,
     simulate_imus,
 )

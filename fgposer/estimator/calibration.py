@@ -42,7 +42,7 @@ from scipy.optimize import least_squares
 
 from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
 from fgposer.camera import Camera, ray_plane_z
-from fgposer.geometry import quat_wxyz_to_matrix
+from fgposer.geometry import quat_wxyz_to_matrix, rotation_z, yaw_of
 from fgposer.recording import ImuStream, KeypointTrack, Recording
 
 GRAVITY_M_S2 = 9.81  # DESIGN.md §4 writes g = (0, 0, -9.81) m/s²; the simulator uses the same
@@ -124,21 +124,6 @@ class Calibration:
 
 
 # --------------------------------------------------------------------------- rotations
-
-
-def rotation_z(angle_rad: float) -> np.ndarray:
-    """The rotation (3, 3) about z by ``angle_rad`` rad."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def yaw_of(R: np.ndarray) -> np.ndarray:
-    """Angle (...,) rad of the rotation about z closest (Frobenius) to R (..., 3, 3).
-
-    It maximises tr(Rz(psi)^T R) = cos(psi) (R00 + R11) + sin(psi) (R10 - R01).
-    """
-    R = np.asarray(R, dtype=float)
-    return np.arctan2(R[..., 1, 0] - R[..., 0, 1], R[..., 0, 0] + R[..., 1, 1])
 
 
 def project_to_so3(M: np.ndarray) -> np.ndarray:

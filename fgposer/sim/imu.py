@@ -48,7 +48,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgposer.body import Skeleton
-from fgposer.geometry import exp_so3, log_so3, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from fgposer.geometry import (
+    exp_so3,
+    log_so3,
+    matrix_to_quat_wxyz,
+    quat_wxyz_to_matrix,
+    rotation_z,
+)
 from fgposer.imu import _LIMB, _TIP_LANDMARK, _TRUNK, _TRUNK_JITTER_M, SensorLayout
 from fgposer.recording import ImuStream
 from fgposer.sim.motion import Motion
@@ -95,16 +101,6 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """
     quat_wxyz = rng.normal(size=4)
     return quat_wxyz_to_matrix(quat_wxyz / np.linalg.norm(quat_wxyz))
-
-
-def rotation_z(angle_rad: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) about z by ``angle_rad`` (...,) rad (exactly I for angle 0)."""
-    angle_rad = np.asarray(angle_rad, dtype=float)
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    R = np.zeros(angle_rad.shape + (3, 3))
-    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1] = c, -s, s, c
-    R[..., 2, 2] = 1.0
-    return R
 
 
 def sensor_placement(

@@ -94,7 +94,7 @@ def test_segment_aliases():
 
 def test_layout_sizes():
     assert {name: layout.n for name, layout in LAYOUTS.items()} == {
-        "coco17": 17, "body25": 25, "body25b": 25, "blazepose33": 33}
+        "coco17": 17, "body25": 25, "body25b": 25, "blazepose33": 33, "halpe26": 26, "coco23": 23}
     assert LAYOUTS["body25"].names[21] == "LHeel" and LAYOUTS["body25"].names[8] == "MidHip"
     assert LAYOUTS["blazepose33"].names[31] == "left_foot_index"
     sigma = dict(zip(LAYOUTS["coco17"].names, LAYOUTS["coco17"].oks_sigma, strict=True))

@@ -178,13 +178,17 @@ BODY25 = _layout("body25", [
     _op("r", "big_toe"), _op("r", "small_toe"), _op("r", "heel"),
 ])
 
+# The COCO-17 points in COCO's order with OpenPose's names (BODY_25B and Halpe start so).
+_COCO_ORDER_OP = [("Nose", "nose")] + [
+    _op(s, p) for p in ("eye", "ear", "shoulder", "elbow", "wrist", "hip", "knee", "ankle")
+    for s in ("l", "r")]
+_FOOT_PARTS = ("big_toe", "small_toe", "heel")
+
 # OpenPose BODY_25B (used by the Pose2Sim demo data): COCO order first (left before right),
 # then Neck, HeadTop and the six foot points.
-BODY25B = _layout("body25b", [("Nose", "nose")]
-                  + [_op(s, p) for p in ("eye", "ear", "shoulder", "elbow", "wrist", "hip",
-                                         "knee", "ankle") for s in ("l", "r")]
+BODY25B = _layout("body25b", _COCO_ORDER_OP
                   + [("Neck", "neck_base"), ("Head", "head_top")]
-                  + [_op(s, p) for s in ("l", "r") for p in ("big_toe", "small_toe", "heel")])
+                  + [_op(s, p) for s in ("l", "r") for p in _FOOT_PARTS])
 
 # MediaPipe BlazePose, 33 landmarks (Bazarevsky et al. 2020), left before right in each pair.
 BLAZEPOSE33 = _layout("blazepose33", [("nose", "nose")]
@@ -199,6 +203,29 @@ BLAZEPOSE33 = _layout("blazepose33", [("nose", "nose")]
                                 ("ankle", "ankle"), ("heel", "heel"),
                                 ("foot_index", "foot_index")], "{side}_{part}"))
 
+# Halpe full-body, 26 points (AlphaPose's Halpe_26; RTMPose "body7-halpe26", the default of
+# Pose2Sim and Sports2D). Order from Fang-Haoshu/Halpe-FullBody README.md ("26 body keypoints"),
+# the same in open-mmlab/mmpose configs/_base_/datasets/halpe26.py and (ids) in
+# perfanalytics/pose2sim Pose2Sim/skeletons.py HALPE_26: 0-16 the COCO points (as in BODY_25B,
+# left before right), 17 Head (top of the head), 18 Neck, 19 Hip (mid-hip), 20/21 left/right big
+# toe, 22/23 small toe, 24/25 heel. Names as Pose2Sim spells them (its TRC markers; the Halpe
+# README writes "Rknee"). Sigmas from our table; the sources disagree on points 17-25 (Halpe's
+# HalpeCOCOAPI cocoeval.py: .08 head, neck, hip, .089 feet; MMPose: .026, .026, .066, .079).
+HALPE26 = _layout("halpe26", _COCO_ORDER_OP
+                  + [("Head", "head_top"), ("Neck", "neck_base"), ("Hip", "mid_hip")]
+                  + [_op(s, p) for p in _FOOT_PARTS for s in ("l", "r")])
+
+# COCO-WholeBody's body and feet: the first 23 of its 133 points (jin-s13/COCO-WholeBody
+# data_format.md and evaluation/myeval_wholebody.py: body 17, foot 6, face 68, left hand 21,
+# right hand 21; foot names from open-mmlab/mmpose configs/_base_/datasets/coco_wholebody.py):
+# 0-16 COCO-17, 17-19 left big toe, small toe, heel, 20-22 the right ones. The face and hand
+# points are not read: the body model has no face or finger landmarks to attach them to.
+# Foot sigmas from our table (COCO-WholeBody's left foot; its evaluation gives the right foot
+# .092, .094, .094).
+COCO23 = _layout("coco23", list(zip(COCO17.names, COCO17.landmarks, strict=True))
+                 + [(f"{side}_{part}", f"{s}_{part}")
+                    for s, side in (("l", "left"), ("r", "right")) for part in _FOOT_PARTS])
+
 LAYOUTS: dict[str, KeypointLayout] = {
-    layout.name: layout for layout in (COCO17, BODY25, BODY25B, BLAZEPOSE33)
+    layout.name: layout for layout in (COCO17, BODY25, BODY25B, BLAZEPOSE33, HALPE26, COCO23)
 }

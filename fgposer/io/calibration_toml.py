@@ -16,11 +16,19 @@ so that ``p_cam = R(rotation) @ p_world + translation``, which is our ``R_cam_wo
 [width, height]: the Pose2Sim demo's portrait videos are 1088 x 1920 and its cx is about 540.
 The ``[metadata]`` table (``adjusted``, ``error``) is skipped. Fisheye cameras are refused:
 the Camera model is OpenCV's pinhole one.
+
+A camera's table name and its ``name`` may differ: Pose2Sim before February 2024 wrote
+``[cam_01] name = "cam01"`` (tables numbered, names as the calibration source gave them;
+``toml_write`` in Pose2Sim/calibration.py), later versions ``[cam_01] name = "cam_01"``.
+:func:`read_calibration_toml` keys cameras by ``name``; :func:`read_cameras` keys them by table
+(and also reads fgposer's own rig files, see :mod:`fgposer.sim.cameras`), so that
+:func:`find_camera` can match a name the user types against both.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -29,6 +37,7 @@ import numpy as np
 
 from fgposer.camera import Camera
 from fgposer.geometry import exp_so3
+from fgposer.sim.cameras import load_camera_rig
 
 NON_CAMERA_TABLES = ("metadata",)
 
@@ -90,31 +99,112 @@ def camera_from_table(table: dict[str, Any], key: str, where: str) -> Camera:
         raise CalibrationError(f"{where}: {exc}") from None
 
 
+def _load(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"{path}: cannot read ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibrationError(f"{path}: invalid TOML: {exc}") from None
+
+
+def _cameras_by_table(path: Path, doc: dict[str, Any]) -> dict[str, Camera]:
+    """Table name -> Camera of a Pose2Sim-style document; camera names must be unique."""
+    cameras: dict[str, Camera] = {}
+    names: dict[str, str] = {}
+    for key, table in doc.items():
+        if key in NON_CAMERA_TABLES:
+            continue
+        camera = camera_from_table(table, key, f"{path} [{key}]")
+        if camera.name in names:
+            raise CalibrationError(
+                f"{path} [{key}]: key 'name': camera {camera.name!r} appears twice "
+                f"(also in [{names[camera.name]}])"
+            )
+        cameras[key], names[camera.name] = camera, key
+    if not cameras:
+        raise CalibrationError(f"{path}: expected at least one camera table, found none")
+    return cameras
+
+
 def read_calibration_toml(path: str | os.PathLike) -> dict[str, Camera]:
     """Read a Pose2Sim-style TOML calibration: camera name -> Camera, in file order.
 
     Raises CalibrationError naming the file, the camera table and the key.
     """
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CalibrationError(f"{path}: invalid TOML: {exc}") from None
-    cameras: dict[str, Camera] = {}
-    for key, table in doc.items():
-        if key in NON_CAMERA_TABLES:
-            continue
-        camera = camera_from_table(table, key, f"{path} [{key}]")
-        if camera.name in cameras:
+    cameras = _cameras_by_table(path, _load(path))
+    return {camera.name: camera for camera in cameras.values()}
+
+
+_CAMERA_KEYS = ("size", "matrix", "distortions", "rotation", "translation")
+
+
+def read_cameras(path: str | os.PathLike) -> dict[str, Camera]:
+    """Read the cameras of a calibration file of either kind, in file order.
+
+    * A Pose2Sim / Qualisys / Sports2D TOML (top-level camera tables holding ``matrix``,
+      ``size``, ...): keyed by table name (``cam_01``), each Camera named by its ``name``
+      key (``cam01`` or ``cam_01``), see the module doc.
+    * An fgposer rig file (``[camera.<name>]`` tables, written by
+      :func:`fgposer.sim.cameras.save_camera_rig` and ``fgposer calibrate``): keyed by name.
+
+    Use :func:`find_camera` to look a camera up by what a user typed. Raises CalibrationError
+    naming the file when it is neither kind or a camera is malformed.
+    """
+    path = Path(path)
+    doc = _load(path)
+    rig = doc.get("camera")
+    if isinstance(rig, dict) and rig and all(isinstance(t, dict) for t in rig.values()):
+        try:
+            return {camera.name: camera for camera in load_camera_rig(path)}
+        except ValueError as exc:
+            raise CalibrationError(str(exc)) from None
+    if any(isinstance(table, dict) and any(k in table for k in _CAMERA_KEYS)
+           for key, table in doc.items() if key not in NON_CAMERA_TABLES):
+        return _cameras_by_table(path, doc)
+    raise CalibrationError(
+        f"{path}: expected a camera calibration: Pose2Sim-style tables ([cam_01] with "
+        f"{', '.join(_CAMERA_KEYS)}) or an fgposer rig ([camera.<name>] tables); found "
+        f"top-level keys {sorted(doc)}"
+    )
+
+
+def _normalised(name: str) -> str:
+    """Lower case, leading zeros of digit groups dropped, then no '_', '-' or spaces."""
+    name = re.sub(r"\d+", lambda m: str(int(m.group())), name.lower())
+    return re.sub(r"[_\-\s]", "", name)
+
+
+def find_camera(cameras: dict[str, Camera], name: str, source: str) -> Camera:
+    """The camera a user means by ``name`` (e.g. what follows ``@`` on the command line).
+
+    ``cameras`` maps a key (the table name, from :func:`read_cameras`) to a Camera; both the
+    key and ``Camera.name`` are matched. An exact match wins; otherwise a match after
+    normalising (case ignored, leading zeros of digit groups dropped, ``_``, ``-`` and spaces
+    removed: ``cam01``, ``cam_01`` and ``Cam-1`` all find ``cam_01``). Raises
+    CalibrationError naming ``source`` (the calibration file, say) and listing the cameras
+    when nothing or more than one camera matches.
+    """
+    for match in (lambda label: label == name,
+                  lambda label: _normalised(label) == _normalised(name)):
+        found = [key for key, camera in cameras.items()
+                 if match(key) or match(camera.name)]
+        if len(found) == 1:
+            return cameras[found[0]]
+        if found:
             raise CalibrationError(
-                f"{path} [{key}]: key 'name': camera {camera.name!r} appears twice"
+                f"{source}: camera {name!r} is ambiguous: it matches {_listed(cameras, found)}"
             )
-        cameras[camera.name] = camera
-    if not cameras:
-        raise CalibrationError(f"{path}: expected at least one camera table, found none")
-    return cameras
+    raise CalibrationError(
+        f"{source}: no camera {name!r}; the cameras are {_listed(cameras, list(cameras))}"
+    )
 
 
-__all__ = ["CalibrationError", "camera_from_table", "read_calibration_toml"]
+def _listed(cameras: dict[str, Camera], keys: list[str]) -> str:
+    return ", ".join(key if cameras[key].name == key else f"{key} (name {cameras[key].name!r})"
+                     for key in keys)
+
+
+__all__ = ["CalibrationError", "camera_from_table", "find_camera", "read_calibration_toml",
+           "read_cameras"]

@@ -17,13 +17,29 @@ Layouts (keypoint order, see :mod:`fgposer.body.keypoints`):
   left ones, 8-10 right hip, knee, ankle, 11-13 left ones, 14 r-eye, 15 l-eye, 16 r-ear,
   17 l-ear). Read into our ``coco17`` by dropping the neck and reordering
   (:data:`COCO17_FROM_COCO18`); written back with the neck missing.
+* ``halpe26``: Halpe full-body, 26 points (RTMPose's default in Pose2Sim and Sports2D): the 17
+  COCO points, Head, Neck, Hip, then the feet (left before right in each pair).
+* ``coco133``: COCO-WholeBody, 133 points (body 17, feet 6, face 68, left and right hand 21
+  each). Read into our ``coco23`` (body and feet): the face and hand points are dropped, and
+  written back as 133 points with face and hands ``0, 0, 0``.
 * ``coco17``, ``blazepose33``: the point count and order of our layouts, as they are.
 
 A file with 25 points is ambiguous between ``body25`` and ``body25b``: pass ``layout``
 (Pose2Sim data is ``body25b``); without it ``body25`` is assumed.
 
-With several people in a frame, the subject is followed (:func:`follow_subject`) and the
-bystanders dropped.
+Only ``pose_keypoints_2d`` is read; other keys of a person (``face_keypoints_2d``,
+``hand_left_keypoints_2d``, ``pose_keypoints_3d``, ... as Pose2Sim writes them) are ignored.
+Confidences: RTMPose's SimCC scores are not normalised and reach about 1.1 (open-mmlab/mmpose
+issues 2755, 3122), and Pose2Sim writes them unchanged (``save_to_openpose`` in
+Pose2Sim/poseEstimation.py), so a c in (1, 2] is read as 1; c < 0 or c > 2 (another scale)
+is refused. Pose2Sim also writes ``NaN`` for the points of people its tracker keeps but did not
+see: a point with a NaN x, y or c is undetected, and a person with no detected point is dropped.
+
+With several people in a frame, the subject is followed (:func:`follow_subject`, on the points
+of our layout) and the bystanders dropped.
+
+The frame rate is not in the files: :func:`video_beside` finds the video a folder was made from
+(Pose2Sim, Sports2D and ``fgposer detect`` layouts) and :func:`video_fps` reads its rate.
 
 TRC (OpenSim marker file): header lines, then rows of Frame#, Time, X1 Y1 Z1, ...; see
 :func:`read_trc`.
@@ -35,6 +51,7 @@ import json
 import math
 import os
 import re
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +66,8 @@ from fgposer.recording import KeypointTrack
 # Our coco17 keypoint k is OpenPose COCO-18 point COCO17_FROM_COCO18[k].
 COCO17_FROM_COCO18 = np.array([0, 15, 14, 17, 16, 5, 2, 6, 3, 7, 4, 11, 8, 12, 9, 13, 10])
 COCO18_NECK = 1
+# Our coco23 keypoint k is COCO-WholeBody point COCO23_FROM_COCO133[k] (body, then feet).
+COCO23_FROM_COCO133 = np.arange(23)
 # Layout read into a track -> (number of points in the file, our layout name).
 FILE_LAYOUTS: dict[str, tuple[int, str]] = {
     "body25": (25, "body25"),
@@ -56,9 +75,20 @@ FILE_LAYOUTS: dict[str, tuple[int, str]] = {
     "coco18": (18, "coco17"),
     "coco17": (17, "coco17"),
     "blazepose33": (33, "blazepose33"),
+    "halpe26": (26, "halpe26"),
+    "coco133": (133, "coco23"),
 }
 # Layout assumed from the point count when none is given (25 is ambiguous, see module doc).
-LAYOUT_FROM_COUNT = {25: "body25", 18: "coco18", 17: "coco17", 33: "blazepose33"}
+LAYOUT_FROM_COUNT = {25: "body25", 18: "coco18", 17: "coco17", 33: "blazepose33",
+                     26: "halpe26", 133: "coco133"}
+# Our keypoint k is file point OURS_FROM_FILE[layout][k], for the file layouts that differ.
+OURS_FROM_FILE = {"coco18": COCO17_FROM_COCO18, "coco133": COCO23_FROM_COCO133}
+# Confidences in (1, MAX_CONF] are read as 1 (RTMPose's unnormalised scores, module doc).
+MAX_CONF = 2.0
+# Video files looked for by video_beside, in order of preference.
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+# Sports2D 0.3 named its JSON folders <video stem>_<model>_json (detect_pose.py).
+SPORTS2D_03_MODELS = ("BODY_25", "BODY_25B", "BODY_135", "BLAZEPOSE")
 # Largest frame-to-frame change of the subject's keypoints, in box sizes (see follow_subject).
 DEFAULT_MAX_JUMP = 1.0
 DEFAULT_FPS = 60.0
@@ -99,7 +129,10 @@ def _json_files(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list
 
 
 def _read_people(path: Path) -> list[np.ndarray]:
-    """The people of one file: a list of (N, 3) arrays (x px, y px, c), N as in the file."""
+    """The people of one file: a list of (N, 3) arrays (x px, y px, c), N as in the file.
+
+    Undetected points (c = 0 or any NaN) are ``0, 0, 0``, c above 1 is clipped to 1 (module
+    doc) and people with no detected point are left out."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -121,12 +154,17 @@ def _read_people(path: Path) -> list[np.ndarray]:
             raise OpenPoseError(
                 f"{path}: people[{i}]: expected numbers in 'pose_keypoints_2d'"
             ) from None
+        points[np.isnan(points).any(axis=1)] = 0.0
         c = points[:, 2]
-        if not np.all(np.isfinite(points)) or np.any((c < 0) | (c > 1)):
+        if not np.all(np.isfinite(points)) or np.any((c < 0) | (c > MAX_CONF)):
             raise OpenPoseError(
-                f"{path}: people[{i}]: expected finite x, y and confidences in [0, 1]"
+                f"{path}: people[{i}]: expected finite x, y (or NaN) and confidences in "
+                f"[0, 1] (up to {MAX_CONF} read as 1)"
             )
-        out.append(points)
+        points[c > 1, 2] = 1.0
+        points[c == 0] = 0.0
+        if np.any(c > 0):
+            out.append(points)
     return out
 
 
@@ -146,12 +184,13 @@ def follow_subject(
     """Index of the subject among each frame's people (None where the subject is absent).
 
     ``people[f]`` lists frame f's people as (K, 3) arrays (u px, v px, c), c = 0 if unseen.
-    In the first frame with anyone the subject is the person with the largest box (larger
+    In the first frame with anyone seen the subject is the person with the largest box (larger
     side of the box around its seen keypoints) or, given ``initial_uv_px`` (2,) px, the one
-    whose box centre is nearest to it. In each later frame it is the person closest to the
-    subject's last detection: median distance over the keypoints seen in both, divided by the
-    last detection's box size. Nobody within ``max_jump`` box sizes (or no keypoint in
-    common) means the subject is absent from that frame.
+    whose box centre is nearest to it; a person with no seen keypoint is never chosen. In each
+    later frame it is the person closest to the subject's last detection: median distance over
+    the keypoints seen in both, divided by the last detection's box size. Nobody within
+    ``max_jump`` box sizes (or no keypoint in common) means the subject is absent from that
+    frame.
     """
     start = None if initial_uv_px is None else np.asarray(initial_uv_px, dtype=float)
     chosen: list[int | None] = []
@@ -162,14 +201,14 @@ def follow_subject(
             scores = []
             for p in frame:
                 seen = p[:, 2] > 0
-                if start is None:
+                if not seen.any():
+                    scores.append(math.inf)
+                elif start is None:
                     scores.append(-_box_size(p[:, :2], seen))
-                elif seen.any():
+                else:
                     box = p[seen, :2]
                     centre = 0.5 * (box.min(axis=0) + box.max(axis=0))
                     scores.append(float(np.linalg.norm(centre - start)))
-                else:
-                    scores.append(math.inf)
             if any(s < math.inf for s in scores):
                 pick = int(np.argmin(scores))
         elif frame:
@@ -200,12 +239,15 @@ def read_openpose(
 ) -> KeypointTrack:
     """Read OpenPose JSON files (a folder, or a list of files) into the subject's track.
 
-    ``layout`` is one of :data:`FILE_LAYOUTS` (``"body25"``, ``"body25b"``, ``"coco18"``, ...)
-    or None to assume it from the point count (25 -> body25). Frames are ordered by the frame
-    number n in the file names and timed ``t_s = n / fps`` (fps in Hz). The subject is chosen
-    and followed as in :func:`follow_subject` (``initial_uv_px`` (2,) px, ``max_jump`` in box
-    sizes). Returns a KeypointTrack (uv_px (F, K, 2) px, conf (F, K)) with uv NaN and conf 0
-    where c = 0 or the subject is absent. Raises OpenPoseError naming the file.
+    ``layout`` is one of :data:`FILE_LAYOUTS` (``"body25"``, ``"body25b"``, ``"coco18"``,
+    ``"halpe26"``, ``"coco133"``, ...) or None to assume it from the point count (25 ->
+    body25, see :data:`LAYOUT_FROM_COUNT`). The track's layout is our one
+    (``FILE_LAYOUTS[layout][1]``: coco18 -> coco17, coco133 -> coco23). Frames are ordered by
+    the frame number n in the file names and timed ``t_s = n / fps`` (fps in Hz; see
+    :func:`video_fps`). The subject is chosen and followed as in :func:`follow_subject`
+    (``initial_uv_px`` (2,) px, ``max_jump`` in box sizes) on our layout's points. Returns a
+    KeypointTrack (uv_px (F, K, 2) px, conf (F, K) in [0, 1]) with uv NaN and conf 0 where
+    the point is undetected or the subject absent. Raises OpenPoseError naming the file.
     """
     if not (isinstance(fps, (int, float)) and fps > 0 and math.isfinite(fps)):
         raise OpenPoseError(f"fps: expected a positive frame rate in Hz, got {fps!r}")
@@ -236,13 +278,13 @@ def read_openpose(
             f"cannot be told from the point count; pass layout"
         )
     ours = FILE_LAYOUTS[layout][1]
+    if layout in OURS_FROM_FILE:
+        people = [[p[OURS_FROM_FILE[layout]] for p in frame] for frame in people]
     chosen = follow_subject(people, initial_uv_px, max_jump)
-    uvc = np.zeros((len(files), n_points, 3))
+    uvc = np.zeros((len(files), LAYOUTS[ours].n, 3))
     for f, pick in enumerate(chosen):
         if pick is not None:
             uvc[f] = people[f][pick]
-    if layout == "coco18":
-        uvc = uvc[:, COCO17_FROM_COCO18]
     conf = uvc[..., 2]
     uv_px = np.where((conf > 0)[..., None], uvc[..., :2], np.nan)
     t_s = np.array([frame_number(f) for f in files], dtype=float) / fps
@@ -266,7 +308,10 @@ def write_openpose_json(
     The frame number is n = t_s * fps (fps in Hz), so :func:`read_openpose` with the same fps
     gives the times back; t_s must lie on that frame grid. A frame with no seen keypoint has
     no person; missing keypoints are written ``0, 0, 0``. A coco17 track is written as
-    OpenPose COCO-18 (neck missing) unless ``coco18`` is False. Returns the paths written.
+    OpenPose COCO-18 (neck missing) unless ``coco18`` is False; a coco23 track as the 133
+    COCO-WholeBody points with face and hands missing (read back as ``coco133``). Other
+    layouts (body25, body25b, halpe26, blazepose33) are written in their own order. Returns
+    the paths written.
     """
     n_float = np.asarray(track.t_s) * fps
     numbers = np.rint(n_float).astype(int)
@@ -277,9 +322,10 @@ def write_openpose_json(
         )
     uvc = np.concatenate([np.nan_to_num(track.uv_px), track.conf[..., None]], axis=-1)
     uvc[track.conf == 0] = 0.0
-    if track.layout == "coco17" and coco18:
-        out = np.zeros((len(uvc), 18, 3))
-        out[:, COCO17_FROM_COCO18] = uvc
+    file_layout = {"coco17": "coco18" if coco18 else None, "coco23": "coco133"}.get(track.layout)
+    if file_layout is not None:
+        out = np.zeros((len(uvc), FILE_LAYOUTS[file_layout][0], 3))
+        out[:, OURS_FROM_FILE[file_layout]] = uvc
         uvc = out
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
@@ -292,6 +338,97 @@ def write_openpose_json(
         path.write_text(json.dumps({"version": 1.3, "people": people}), encoding="utf-8")
         paths.append(path)
     return paths
+
+
+# --------------------------------------------------------------------------- video
+
+
+def _video_named(folder: Path, stem: str) -> Path | None:
+    """The video file ``folder/stem.<suffix>`` (a suffix of VIDEO_SUFFIXES, any case)."""
+    if not folder.is_dir():
+        return None
+    found = {p.suffix.lower(): p for p in folder.iterdir()
+             if p.stem == stem and p.suffix.lower() in VIDEO_SUFFIXES and p.is_file()}
+    return next((found[s] for s in VIDEO_SUFFIXES if s in found), None)
+
+
+def _video_in_manifest(manifest: Path) -> Path | None:
+    """The ``[meta] video`` of an ``fgposer detect`` recording, if that file exists."""
+    try:
+        doc = tomllib.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise OpenPoseError(f"{manifest}: cannot read as TOML ({exc})") from None
+    meta = doc.get("meta")
+    video = meta.get("video") if isinstance(meta, dict) else None
+    if not isinstance(video, str) or not video:
+        return None
+    # detect stores the path as typed: relative to where it ran, unknown here
+    path = Path(video)
+    out = manifest.parent.parent
+    candidates = [path] if path.is_absolute() else [Path.cwd() / path, out.parent / path,
+                                                    out / path]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def video_beside(json_dir: str | os.PathLike) -> Path | None:
+    """The video a folder of OpenPose JSON files was made from, or None if none is found.
+
+    Layouts recognised:
+
+    * Pose2Sim: ``<trial>/pose/<cam>_json/`` from ``<trial>/videos/<cam>.mp4``
+      (``Pose2Sim/poseEstimation.py``: ``pose_dir = video.parents[1] / "pose"``).
+    * Sports2D, found when the results were written beside the video (its default: both in the
+      current folder): 0.3 wrote ``<dir>/<name>_<model>_json/`` (model BODY_25, BODY_25B,
+      BODY_135 or BLAZEPOSE) from ``<dir>/<name>.mp4``; its experimental branch of late 2024
+      ``<dir>/<name>_Sports2D/<name>_Sports2D_json/``. Released versions from 0.4 on write no
+      JSON (a ``_px.trc`` instead).
+    * ``fgposer detect``: ``OUT/openpose_json/`` from the video named by ``[meta] video`` in
+      ``OUT/recording/recording.toml`` (a relative path is tried from the current folder, from
+      OUT's parent and from OUT).
+
+    Any of the suffixes in :data:`VIDEO_SUFFIXES` is accepted. Raises OpenPoseError if
+    ``json_dir`` is not a folder or the recording manifest cannot be read.
+    """
+    folder = Path(json_dir)
+    if not folder.is_dir():
+        raise OpenPoseError(f"{folder}: expected a folder of OpenPose .json files")
+    manifest = folder.parent / "recording" / "recording.toml"
+    if folder.name == "openpose_json" and manifest.is_file():
+        return _video_in_manifest(manifest)
+    if not folder.name.endswith("_json"):
+        return None
+    stem = folder.name.removesuffix("_json")
+    if folder.parent.name == "pose":
+        return _video_named(folder.parent.parent / "videos", stem)
+    if folder.parent.name.endswith("_Sports2D"):
+        return _video_named(folder.parent.parent, folder.parent.name.removesuffix("_Sports2D"))
+    for model in SPORTS2D_03_MODELS:
+        if stem.endswith(f"_{model}"):
+            return _video_named(folder.parent, stem.removesuffix(f"_{model}"))
+    return None
+
+
+def video_fps(path: str | os.PathLike) -> float:
+    """The frame rate of a video file, Hz, as OpenCV reads it (``CAP_PROP_FPS``).
+
+    Raises OpenPoseError naming the file when it is missing, cannot be opened, or gives no
+    positive frame rate.
+    """
+    import cv2  # here, so that reading JSON files does not load OpenCV
+
+    path = Path(path)
+    if not path.is_file():
+        raise OpenPoseError(f"{path}: expected a video file, found none")
+    capture = cv2.VideoCapture(str(path))
+    try:
+        if not capture.isOpened():
+            raise OpenPoseError(f"{path}: cannot open as a video (OpenCV)")
+        fps = float(capture.get(cv2.CAP_PROP_FPS))
+    finally:
+        capture.release()
+    if not (math.isfinite(fps) and fps > 0):
+        raise OpenPoseError(f"{path}: no frame rate in the video (OpenCV gives {fps}); pass fps")
+    return fps
 
 
 # --------------------------------------------------------------------------- TRC

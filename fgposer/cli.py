@@ -203,7 +203,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
     estimator = Estimator(rec, method, clock_offset_s=offset, reference=args.reference)
     calib = estimator.calibration
-    print(f"calibrated: T-pose {calib.tpose_window_s[0]:.2f}-{calib.tpose_window_s[1]:.2f} s, "
+    print(f"calibrated: hold {calib.hold_window_s[0]:.2f}-{calib.hold_window_s[1]:.2f} s, "
           f"clock offset {1e3 * calib.clock_offset_s:.1f} ms "
           f"({calib.report.get('sync_method', 'n/a')})", file=sys.stderr)
     for warning in calib.report.get("warnings", []):

@@ -355,3 +355,25 @@ def yaw_of(R: np.ndarray) -> np.ndarray:
     """
     R = np.asarray(R, dtype=float)
     return np.arctan2(R[..., 1, 0] - R[..., 0, 1], R[..., 0, 0] + R[..., 1, 1])
+
+
+def project_to_so3(M: np.ndarray) -> np.ndarray:
+    """The rotation (..., 3, 3) closest (Frobenius) to each matrix M (..., 3, 3), by SVD."""
+    U, _, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U = U.copy()
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
+
+
+def chordal_mean(R: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Chordal L2 mean of rotations R (..., 3, 3) along ``axis``: the average matrix projected
+    back onto SO(3). Sign-free, unlike averaging quaternions."""
+    R = np.asarray(R, dtype=float)
+    return project_to_so3(R.mean(axis=axis))
+
+
+def angle_between(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Angles (...,) rad of A^T B for rotations (..., 3, 3)."""
+    cos = 0.5 * (np.einsum("...ij,...ij->...", A, B) - 1.0)
+    return np.arccos(np.clip(cos, -1.0, 1.0))

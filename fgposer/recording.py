@@ -37,7 +37,7 @@ from fgposer.geometry import check_finite, check_quat_wxyz, check_rotation_matri
 FORMAT_VERSION = 1
 MANIFEST_NAME = "recording.toml"
 HEIGHT_RANGE_M = (0.5, 2.5)
-ACC_FRAMES = ("sensor",)  # the frames acc_m_s2 may be expressed in
+ACC_FRAMES = ("sensor", "none")  # the frame of acc_m_s2; "none": the IMU has no accelerometer
 # Sensor and camera names become TOML keys and file names: keep them to bare-key characters.
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -163,32 +163,43 @@ class ImuStream:
         quat_wxyz: (N, 4) unit quaternions (w, x, y, z) of ``R_imuworld_sensor``: the sensor's
             orientation, mapping sensor-frame vectors into the IMU vendor's world frame.
         acc_m_s2: (N, 3) specific force, m/s², in the sensor frame, gravity included: a sensor
-            at rest reads about +9.81 along its own up axis.
-        acc_frame: the frame of ``acc_m_s2``; only ``"sensor"`` is defined.
+            at rest reads about +9.81 along its own up axis; None for an orientation-only
+            stream (an OpenSense ``.sto`` table), whose ``acc_frame`` is then ``"none"``.
+        acc_frame: the frame of ``acc_m_s2``: ``"sensor"``, or ``"none"`` without one (the
+            default follows ``acc_m_s2``).
     """
 
     segment: str
     t_s: np.ndarray
     quat_wxyz: np.ndarray
-    acc_m_s2: np.ndarray
-    acc_frame: str = "sensor"
+    acc_m_s2: np.ndarray | None
+    acc_frame: str | None = None
 
     def __post_init__(self) -> None:
         try:
             segment = canonical_segment(_text(self.segment, "segment"))
         except ValueError as exc:
             raise ValueError(f"field 'segment': {exc}") from None
-        if self.acc_frame not in ACC_FRAMES:
+        acc_frame = self.acc_frame or ("none" if self.acc_m_s2 is None else "sensor")
+        if acc_frame not in ACC_FRAMES:
             raise ValueError(
-                f"field 'acc_frame': expected one of {list(ACC_FRAMES)}, got {self.acc_frame!r}"
+                f"field 'acc_frame': expected one of {list(ACC_FRAMES)}, got {acc_frame!r}"
+            )
+        if (acc_frame == "none") != (self.acc_m_s2 is None):
+            raise ValueError(
+                "field 'acc_m_s2': expected accelerations exactly when acc_frame is not "
+                f"'none', got acc_frame {acc_frame!r} and "
+                f"{'no' if self.acc_m_s2 is None else 'an'} acc_m_s2 array"
             )
         t_s = _timestamps(self.t_s)
         n = t_s.size
         quat_wxyz = check_quat_wxyz(
             _float_array(self.quat_wxyz, "quat_wxyz", (n, 4)), "field 'quat_wxyz'"
         )
-        acc_m_s2 = _finite_array(self.acc_m_s2, "acc_m_s2", (n, 3))
-        _freeze(self, segment=segment, t_s=t_s, quat_wxyz=quat_wxyz, acc_m_s2=acc_m_s2)
+        acc_m_s2 = (None if self.acc_m_s2 is None
+                    else _finite_array(self.acc_m_s2, "acc_m_s2", (n, 3)))
+        _freeze(self, segment=segment, t_s=t_s, quat_wxyz=quat_wxyz, acc_m_s2=acc_m_s2,
+                acc_frame=acc_frame)
 
 
 @dataclass(frozen=True, eq=False)
@@ -446,9 +457,10 @@ def save_recording(
         return rel
 
     for sensor, imu in rec.imus.items():
-        rel = write(
-            f"imu/{sensor}.npz", t_s=imu.t_s, quat_wxyz=imu.quat_wxyz, acc_m_s2=imu.acc_m_s2
-        )
+        arrays = {"t_s": imu.t_s, "quat_wxyz": imu.quat_wxyz}
+        if imu.acc_m_s2 is not None:
+            arrays["acc_m_s2"] = imu.acc_m_s2
+        rel = write(f"imu/{sensor}.npz", **arrays)
         doc.setdefault("imu", {})[sensor] = {
             "segment": imu.segment,
             "acc_frame": imu.acc_frame,
@@ -648,7 +660,9 @@ def load_recording(directory: str | os.PathLike) -> Recording:
         acc_frame = table.get("acc_frame", str, f"one of {list(ACC_FRAMES)}", "sensor")
         if acc_frame not in ACC_FRAMES:
             table.fail("acc_frame", f"expected one of {list(ACC_FRAMES)}, got {acc_frame!r}")
-        rel, arrays = _read_npz(root, table, ("t_s", "quat_wxyz", "acc_m_s2"))
+        fields = ("t_s", "quat_wxyz") + (() if acc_frame == "none" else ("acc_m_s2",))
+        rel, arrays = _read_npz(root, table, fields)
+        arrays.setdefault("acc_m_s2", None)
         table.finish()
         imus[sensor] = _build(f"{rel}: ", ImuStream, segment=segment, acc_frame=acc_frame, **arrays)
 

@@ -188,9 +188,9 @@ def test_clean_calibration_is_exact(clean, motion):
     assert cal.report["reprojection_rms_px"] < 0.1
     assert abs(cal.clock_offset_s - truth.clock_offset_s) < 3e-3
     assert cal.report["sync_method"] == "leg reprojection"
-    assert cal.report["tpose_source"] == "meta"
+    assert cal.report["hold_source"] == "meta"
     assert cal.report["warnings"] == []
-    assert TRUE_HOLD_S[0] <= cal.tpose_window_s[0] < cal.tpose_window_s[1] <= TRUE_HOLD_S[1]
+    assert TRUE_HOLD_S[0] <= cal.hold_window_s[0] < cal.hold_window_s[1] <= TRUE_HOLD_S[1]
 
 
 def test_realistic_calibration(realistic, motion):
@@ -247,9 +247,9 @@ def test_tpose_hold_detected_without_meta(realistic, motion):
     assert end - start >= 1.0
     # calibrating on it, the stamp also found without its time
     cal_detected = calibrate(rec, motion.skeleton)
-    assert cal_detected.report["tpose_source"] == "detected"
-    assert TRUE_HOLD_S[0] <= cal_detected.tpose_window_s[0]
-    assert cal_detected.tpose_window_s[1] <= TRUE_HOLD_S[1]
+    assert cal_detected.report["hold_source"] == "detected"
+    assert TRUE_HOLD_S[0] <= cal_detected.hold_window_s[0]
+    assert cal_detected.hold_window_s[1] <= TRUE_HOLD_S[1]
     assert abs(cal_detected.clock_offset_s - sim.imu_truth.clock_offset_s) < 3e-3
     assert angle_deg(cal.R_world_imuworld, cal_detected.R_world_imuworld) < 0.5
 
@@ -263,7 +263,7 @@ def test_no_tpose_hold_raises(realistic):
         for keep in [imu.t_s > WALKING_FROM_S]
     }
     rec = Recording("walking", rec.subject, imus=walking)
-    with pytest.raises(ValueError, match="no T-pose hold found"):
+    with pytest.raises(ValueError, match="no still hold to calibrate on"):
         detect_tpose_hold(rec)
 
 
@@ -272,7 +272,7 @@ def test_layout_without_reference_raises(motion, layout):
     assert no_reference.reference is None
     sim = run_sim(motion, no_reference, "clean")
     for reference in (no_reference.reference, "pelvis"):
-        with pytest.raises(ValueError, match="unobservable from a T-pose"):
+        with pytest.raises(ValueError, match="unobservable from a still pose"):
             calibrate(sim.recording, motion.skeleton, layout_reference=reference)
 
 
@@ -306,6 +306,6 @@ def test_clock_offset_without_foot_imus(motion, layout):
     sim = run_sim(motion, layout.without("l_foot", "r_foot", "l_shank", "r_shank"), "clean")
     offset_s, report = estimate_clock_offset(
         sim.recording, skel, cal.R_world_imuworld, cal.R_bone_sensor, cal.T_world_pelvis0,
-        cal.tpose_window_s)
+        cal.hold_window_s)
     assert offset_s == 0.0 and report["sync_method"] == "none"
     assert "no foot IMU" in report["warnings"][0]

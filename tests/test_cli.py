@@ -68,7 +68,7 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     out = tmp_path / "out"
     done = run("run", str(rec), "--method", "full", "-o", str(out))
     assert done.returncode == 0, done.stderr
-    assert "global MPJPE cm" in done.stdout and "calibrated: T-pose" in done.stderr
+    assert "global MPJPE cm" in done.stdout and "calibrated: hold" in done.stderr
     assert "frame/s" in done.stderr  # the progress bar
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["method"] == "full" and "smoothed" not in doc

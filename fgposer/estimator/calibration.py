@@ -1,32 +1,35 @@
-"""T-pose calibration: sensor mountings, heading alignment, initial root pose, clock offset.
+"""Calibration from a still hold: sensor mountings, heading alignment, initial root pose,
+clock offset.
 
-Frames and the sensor model (DESIGN.md §2)::
+Frames and the sensor model (docs/design.md, frames)::
 
     R_imuworld_sensor(t) = R_imuworld_world · R_world_bone(t) · R_bone_sensor
 
-In the T-pose every bone frame is parallel to the pelvis frame, R_world_bone = Rz(psi0) for
-every bone, with psi0 the subject's heading in the world (z up). Write
-``R_imuworld_pelvis0 = R_imuworld_world · Rz(psi0)``: the subject's T-pose frame seen in the
-IMU world, a rotation about z. Then, for every sensor i,
+The subject starts by standing still in a known pose (``fgposer.estimator.poses``): a T-pose,
+or an N-pose (arms at the sides) as OpenSense and Xsens calibrate. In it every bone is at
+R_world_bone = Rz(psi0) R_pelvis_bone(pose), with psi0 the subject's heading in the world (z
+up). Write ``R_imuworld_pelvis0 = R_imuworld_world · Rz(psi0) = Rz(psi)``: the subject's hold
+frame seen in the IMU world. Then, for every sensor i,
 
-    R_imuworld_sensor_i(T-pose) = R_imuworld_pelvis0 · R_bone_sensor_i.
+    R_imuworld_sensor_i(hold) = Rz(psi) · R_pelvis_bone_i(pose) · R_bone_sensor_i,
 
-One sensor, the layout's *reference* (``SensorLayout.reference``), is strapped with its axes
-along its bone, R_bone_sensor = I up to a small misalignment, so ``R_imuworld_pelvis0`` is the
-rotation about z closest to its mean T-pose orientation, and every mounting follows by
-right-multiplication. The reference's own estimate absorbs its strap's tilt; its strap's
-yaw e is unobservable from a T-pose and goes into R_world_imuworld (off by Rz(-e)) and into
-every mounting (R_bone_sensor off by Rz(-e) on the left), so that bone orientations come
-out as Rz(-e) R_world_bone Rz(e): exact for upright bones, off by about 2 sin(theta / 2) |e|
-for a bone tilted by theta from its T-pose direction. The camera sees the same T-pose and
-gives psi0 and the root position, hence
+so every mounting follows by right-multiplication once psi is known. The hold cannot give psi
+(any rotation about vertical can move from the heading into the mountings);
+``fgposer.estimator.heading`` finds it from the pelvis sensor's forward axis when it is
+given, else from the direction of the first steps of walking, else from the layout's
+convention (the pelvis sensor strapped x forward, z up). The camera sees the same hold and
+gives psi0 and the root position (:func:`initial_root_pose`), hence
 
-    R_world_imuworld = Rz(psi0) · R_imuworld_pelvis0^T.
+    R_world_imuworld = Rz(psi0) · Rz(psi)^T.
+
+Without a camera the world is the subject's own hold frame (psi0 = 0).
 
 The clock offset (IMU clock minus camera clock: IMU time = camera time + offset) comes from
-the foot stamp after the T-pose: the foot IMU's acceleration spike finds it, and the
-stamping leg's keypoints, predicted from the leg's IMU orientations through the skeleton,
-are matched to the detections over a range of lags (:func:`estimate_clock_offset`).
+the foot stamp after the hold: the foot IMU's acceleration spike finds it, and the stamping
+leg's keypoints, predicted from the leg's IMU orientations through the skeleton, are matched
+to the detections over a range of lags (:func:`estimate_clock_offset`). Without a stamp the
+offset is the one given (``clock_offset_s``) or 0, i.e. the two clocks as the recording put
+them; nothing in a take without a stamp pins it down better than that.
 
 Everything here is plain numpy / scipy, vectorised over samples and sensors.
 """
@@ -42,12 +45,28 @@ from scipy.optimize import least_squares
 
 from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
 from fgposer.camera import Camera, ray_plane_z
-from fgposer.geometry import quat_wxyz_to_matrix, rotation_z, yaw_of
+from fgposer.estimator.heading import subject_heading
+from fgposer.estimator.poses import (
+    ARM_SEGMENTS,
+    POSES,
+    describe_mounting,
+    pelvis_bone_rotations,
+    pose_angles,
+    pose_from_arm_swing,
+)
+from fgposer.geometry import (
+    angle_between,
+    chordal_mean,
+    project_to_so3,
+    quat_wxyz_to_matrix,
+    rotation_z,
+    yaw_of,
+)
 from fgposer.recording import ImuStream, KeypointTrack, Recording
 
 GRAVITY_M_S2 = 9.81  # DESIGN.md §4 writes g = (0, 0, -9.81) m/s²; the simulator uses the same
 
-# --- T-pose hold ---------------------------------------------------------------------------
+# --- the hold ------------------------------------------------------------------------------
 # Trimmed off both ends of a hold (s): the subject settles into and leaves the pose slowly.
 TPOSE_MARGIN_S = 0.2
 # Stillness: orientation and |specific force| are box-averaged over STILL_WINDOW_S; a sensor
@@ -100,20 +119,24 @@ class Calibration:
         R_world_imuworld: (3, 3) heading alignment, IMU world -> world, a rotation about z.
         R_bone_sensor: sensor name -> (3, 3) mounting, sensor frame -> bone frame.
         clock_offset_s: IMU clock minus camera clock, s: IMU time = camera time + offset.
-        T_world_pelvis0: (4, 4) root pose during the T-pose hold (upright, soles on z = 0),
+        T_world_pelvis0: (4, 4) root pose during the hold (upright, soles on z = 0),
             translation in m, world frame (the camera's world; without a camera, the world is
-            the subject's T-pose frame on the floor).
-        tpose_window_s: (start, end) of the hold used, s, camera clock.
-        report: numbers for the user: ``heading_deg``, ``root_position_m``,
+            the subject's hold frame on the floor).
+        hold_window_s: (start, end) of the still hold used, s, camera clock.
+        pose: the pose held, "tpose" or "npose" (``fgposer.estimator.poses``).
+        report: numbers for the user: ``hold_source``, ``pose_source``, ``heading_source``,
+            ``heading_imuworld_deg``, ``heading_deg``, ``root_position_m``,
             ``reprojection_rms_px``, ``sync_method``, ``clock_offset_ms``, ``stamp_camera_s``,
-            ... and ``warnings`` (a list of strings).
+            ``sensors`` (per sensor: ``segment``, ``mounting``, ``off_axis_deg``,
+            ``tilt_deg``, ``hold_motion_deg``), ... and ``warnings`` (a list of strings).
     """
 
     R_world_imuworld: np.ndarray
     R_bone_sensor: dict[str, np.ndarray]
     clock_offset_s: float
     T_world_pelvis0: np.ndarray
-    tpose_window_s: tuple[float, float]
+    hold_window_s: tuple[float, float]
+    pose: str
     report: dict
 
     def R_world_bone(self, sensor: str, R_imuworld_sensor: np.ndarray) -> np.ndarray:
@@ -123,32 +146,7 @@ class Calibration:
         return self.R_world_imuworld @ np.asarray(R_imuworld_sensor) @ self.R_bone_sensor[sensor].T
 
 
-# --------------------------------------------------------------------------- rotations
-
-
-def project_to_so3(M: np.ndarray) -> np.ndarray:
-    """The rotation (..., 3, 3) closest (Frobenius) to each matrix M (..., 3, 3), by SVD."""
-    U, _, Vt = np.linalg.svd(M)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U = U.copy()
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt
-
-
-def chordal_mean(R: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Chordal L2 mean of rotations R (..., 3, 3) along ``axis``: the average matrix projected
-    back onto SO(3). Sign-free, unlike averaging quaternions."""
-    R = np.asarray(R, dtype=float)
-    return project_to_so3(R.mean(axis=axis))
-
-
-def _angle_between(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Angles (...,) rad of A^T B for rotations (..., 3, 3)."""
-    cos = 0.5 * (np.einsum("...ij,...ij->...", A, B) - 1.0)
-    return np.arccos(np.clip(cos, -1.0, 1.0))
-
-
-# --------------------------------------------------------------------------- T-pose hold
+# --------------------------------------------------------------------------- the hold
 
 
 def _box_mean(x: np.ndarray, n: int) -> np.ndarray:
@@ -168,17 +166,20 @@ def _still(imu: ImuStream) -> np.ndarray:
         return still
     R = quat_wxyz_to_matrix(imu.quat_wxyz)
     R_mean = project_to_so3(_box_mean(R, w))  # window [k, k + w)
-    rate = np.rad2deg(_angle_between(R_mean[:-w], R_mean[w:])) / (w * dt)  # around k + w
-    f_mean = _box_mean(np.linalg.norm(imu.acc_m_s2, axis=-1), w)
-    acc = np.maximum(np.abs(f_mean[:-w] - GRAVITY_M_S2), np.abs(f_mean[w:] - GRAVITY_M_S2))
-    still[w:n - w + 1] = (rate < STILL_RATE_DEG_S) & (acc < STILL_ACC_M_S2)
+    rate = np.rad2deg(angle_between(R_mean[:-w], R_mean[w:])) / (w * dt)  # around k + w
+    still[w:n - w + 1] = rate < STILL_RATE_DEG_S
+    if imu.acc_m_s2 is not None:  # an orientation-only stream is judged by its turning alone
+        f_mean = _box_mean(np.linalg.norm(imu.acc_m_s2, axis=-1), w)
+        acc = np.maximum(np.abs(f_mean[:-w] - GRAVITY_M_S2), np.abs(f_mean[w:] - GRAVITY_M_S2))
+        still[w:n - w + 1] &= acc < STILL_ACC_M_S2
     return still
 
 
 def detect_tpose_hold(
     rec: Recording, min_duration_s: float = 1.0, clock_offset_s: float = 0.0
 ) -> tuple[float, float]:
-    """Find the T-pose hold: the first run in which every IMU is still.
+    """Find the calibration hold (a T-pose or an N-pose): the first run in which every IMU
+    is still.
 
     A sensor is still where its orientation turns slower than ``STILL_RATE_DEG_S`` and its
     |specific force| is within ``STILL_ACC_M_S2`` of gravity, both averaged over
@@ -194,8 +195,8 @@ def detect_tpose_hold(
         (start, end) of the hold, s, camera clock.
     """
     if not rec.imus:
-        raise ValueError("detect_tpose_hold: the recording has no IMU streams; the T-pose "
-                         "hold is found from the IMUs being still")
+        raise ValueError("the recording has no IMU streams, so there is no calibration hold "
+                         "to find")
     imus = list(rec.imus.values())
     t = imus[0].t_s  # the common grid: the first stream's samples
     still = np.ones(len(t), dtype=bool)
@@ -211,11 +212,10 @@ def detect_tpose_hold(
             return float(lo - clock_offset_s), float(hi - clock_offset_s)
     longest = max(((t[b] - t[a]) for a, b in zip(starts, ends, strict=True)), default=0.0)
     raise ValueError(
-        f"detect_tpose_hold: no T-pose hold found: looked for a run of at least "
-        f"{min_duration_s:.2f} s (after trimming {TPOSE_MARGIN_S} s at each end) in which all "
-        f"{len(imus)} IMUs turn slower than {STILL_RATE_DEG_S} deg/s and read |f| within "
-        f"{STILL_ACC_M_S2} m/s² of {GRAVITY_M_S2}; the longest still run lasts {longest:.2f} s. "
-        f"Record a T-pose held still for a few seconds, or set meta['event_tpose_end_s']"
+        f"no still hold to calibrate on: the subject must stand still (T-pose or N-pose) with "
+        f"all {len(imus)} IMUs still for {min_duration_s + 2 * TPOSE_MARGIN_S:.1f} s "
+        f"(turning under {STILL_RATE_DEG_S:g} deg/s, |f| within {STILL_ACC_M_S2:g} m/s² of "
+        f"gravity), but the longest still run lasts {longest:.2f} s"
     )
 
 
@@ -240,7 +240,7 @@ def tpose_hold(rec: Recording, min_duration_s: float = 1.0,
     hi = float(end) - TPOSE_MARGIN_S
     if hi - lo < min_duration_s:
         raise ValueError(
-            f"meta['event_tpose_end_s'] = {end}: the T-pose hold [{lo:.2f}, {hi:.2f}] s "
+            f"meta['event_tpose_end_s'] = {end}: the calibration hold [{lo:.2f}, {hi:.2f}] s "
             f"(trimmed by {TPOSE_MARGIN_S} s) is shorter than {min_duration_s} s")
     return (lo, hi), "meta"
 
@@ -258,9 +258,22 @@ def mean_orientations(rec: Recording, window_s: tuple[float, float],
         inside = (imu.t_s >= lo) & (imu.t_s <= hi)
         if not inside.any():
             raise ValueError(
-                f"sensor {sensor!r}: no samples in the T-pose hold [{lo:.3f}, {hi:.3f}] s "
+                f"sensor {sensor!r}: no samples in the calibration hold [{lo:.3f}, {hi:.3f}] s "
                 f"(IMU clock); its stream covers [{imu.t_s[0]:.3f}, {imu.t_s[-1]:.3f}] s")
         out[sensor] = chordal_mean(quat_wxyz_to_matrix(imu.quat_wxyz[inside]))
+    return out
+
+
+def hold_motion_deg(rec: Recording, window_s: tuple[float, float], clock_offset_s: float,
+                    R_mean: dict[str, np.ndarray]) -> dict[str, float]:
+    """RMS angle (deg) of every sensor's samples from its mean orientation over the hold:
+    how still the subject stood (a few tenths of a degree for a good hold)."""
+    lo, hi = window_s[0] + clock_offset_s, window_s[1] + clock_offset_s
+    out = {}
+    for sensor, imu in rec.imus.items():
+        inside = (imu.t_s >= lo) & (imu.t_s <= hi)
+        angles = angle_between(R_mean[sensor], quat_wxyz_to_matrix(imu.quat_wxyz[inside]))
+        out[sensor] = float(np.rad2deg(np.sqrt(np.mean(angles**2))))
     return out
 
 
@@ -272,32 +285,45 @@ def _check_reference(reference: str | None, sensors: Iterable[str]) -> None:
     what = ("no reference sensor was given" if reference is None
             else f"the reference sensor {reference!r} is not among the IMUs {sensors}")
     raise ValueError(
-        f"T-pose calibration: {what}. With every mounting free, the subject's heading in the "
-        f"IMU world is unobservable from a T-pose: any rotation about vertical can move from "
-        f"the heading into the mountings. Strap one sensor with its axes along its bone (x "
-        f"forward, y left, z up in the T-pose), e.g. the pelvis sensor on the sacrum, and name "
-        f"it as the layout's reference")
+        f"calibration: {what}. The subject's heading in the IMU world is unobservable from "
+        f"a still pose with every mounting free (a T-pose or an N-pose): any rotation about "
+        f"vertical can move from the heading into the mountings. Put a sensor on the pelvis: "
+        f"its orientation carries the heading, found from its forward axis (--heading-axis) "
+        f"or from the first steps of walking")
 
 
 def calibrate_mountings(
-    R_imuworld_sensor_tpose: dict[str, np.ndarray], reference: str | None
+    R_imuworld_sensor_hold: dict[str, np.ndarray], reference: str | None,
+    psi_rad: float | None = None, R_pelvis_bone: dict[str, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Mountings from the sensors' mean T-pose orientations.
+    """Mountings from the sensors' mean orientations over the hold.
+
+    In the hold each bone is at R_world_bone = Rz(psi0) R_pelvis_bone (psi0 the subject's
+    heading in the world, R_pelvis_bone from the pose held), so with R_imuworld_pelvis0 =
+    Rz(psi) the subject's frame in the IMU world,
+    R_bone_sensor = (R_imuworld_pelvis0 R_pelvis_bone)^T R_imuworld_sensor.
 
     Args:
-        R_imuworld_sensor_tpose: sensor -> (3, 3) mean orientation in the T-pose
+        R_imuworld_sensor_hold: sensor -> (3, 3) mean orientation in the hold
             (:func:`mean_orientations`).
-        reference: the sensor strapped with its axes along its bone (nominal mounting I).
+        reference: the sensor on the pelvis.
+        psi_rad: the subject's heading in the IMU world (``heading.subject_heading``); None:
+            the rotation about z closest to the reference's orientation (the reference
+            strapped x forward, z up).
+        R_pelvis_bone: sensor -> (3, 3) its bone relative to the pelvis in the pose held
+            (``poses.pelvis_bone_rotations``); None or a missing sensor: identity (T-pose).
 
     Returns:
-        R_imuworld_pelvis0: (3, 3) the subject's T-pose frame in the IMU world (about z);
-        R_bone_sensor: sensor -> (3, 3) mounting, R_imuworld_pelvis0^T · R_imuworld_sensor.
+        R_imuworld_pelvis0: (3, 3) the subject's hold frame in the IMU world (about z);
+        R_bone_sensor: sensor -> (3, 3) mounting.
     """
-    _check_reference(reference, R_imuworld_sensor_tpose)
-    yaw = yaw_of(R_imuworld_sensor_tpose[reference])
-    R_imuworld_pelvis0 = rotation_z(float(yaw))
-    R_bone_sensor = {sensor: R_imuworld_pelvis0.T @ R
-                     for sensor, R in R_imuworld_sensor_tpose.items()}
+    _check_reference(reference, R_imuworld_sensor_hold)
+    if psi_rad is None:
+        psi_rad = float(yaw_of(R_imuworld_sensor_hold[reference]))
+    R_imuworld_pelvis0 = rotation_z(float(psi_rad))
+    R_pelvis_bone = R_pelvis_bone or {}
+    R_bone_sensor = {sensor: (R_imuworld_pelvis0 @ R_pelvis_bone.get(sensor, np.eye(3))).T @ R
+                     for sensor, R in R_imuworld_sensor_hold.items()}
     return R_imuworld_pelvis0, R_bone_sensor
 
 
@@ -314,7 +340,7 @@ def _root_pose(x_m: float, y_m: float, psi_rad: float, h_m: float) -> np.ndarray
 def tpose_detections(track: KeypointTrack, window_s: tuple[float, float],
                      min_conf: float = MIN_KEYPOINT_CONF,
                      min_fraction: float = MIN_KEYPOINT_FRACTION) -> tuple[np.ndarray, np.ndarray]:
-    """Median detections of the T-pose hold.
+    """Median detections of the calibration hold.
 
     Returns:
         uv_px: (K, 2) per-keypoint median over the frames of ``window_s`` (camera clock) where
@@ -324,8 +350,8 @@ def tpose_detections(track: KeypointTrack, window_s: tuple[float, float],
     frames = (track.t_s >= window_s[0]) & (track.t_s <= window_s[1])
     if not frames.any():
         raise ValueError(
-            f"no camera frame in the T-pose hold [{window_s[0]:.3f}, {window_s[1]:.3f}] s; the "
-            f"keypoint track covers [{track.t_s[0]:.3f}, {track.t_s[-1]:.3f}] s")
+            f"no camera frame in the calibration hold [{window_s[0]:.3f}, {window_s[1]:.3f}] s; "
+            f"the keypoint track covers [{track.t_s[0]:.3f}, {track.t_s[-1]:.3f}] s")
     good = track.conf[frames] > min_conf  # (F, K)
     uv = np.where(good[..., None], track.uv_px[frames], np.nan)
     used = good.mean(axis=0) >= min_fraction
@@ -336,9 +362,10 @@ def tpose_detections(track: KeypointTrack, window_s: tuple[float, float],
 
 
 def initial_root_pose(
-    track: KeypointTrack, camera: Camera, skeleton: Skeleton, window_s: tuple[float, float]
+    track: KeypointTrack, camera: Camera, skeleton: Skeleton, window_s: tuple[float, float],
+    pose: str = "tpose",
 ) -> tuple[np.ndarray, dict]:
-    """The root pose T_world_pelvis0 (4, 4) of the T-pose hold, seen by one camera.
+    """The root pose T_world_pelvis0 (4, 4) of the calibration hold, seen by one camera.
 
     The subject stands upright with soles on the floor, so T = [Rz(psi0), (x, y, h)] with
     h = ``skeleton.standing_root_height()``. (x, y, psi0) minimise the Cauchy-robust reprojection
@@ -349,6 +376,7 @@ def initial_root_pose(
     Args:
         track: the camera's detections (camera clock); camera: its calibration (world frame).
         window_s: the hold, s, camera clock.
+        pose: the pose held, "tpose" or "npose" (``poses.POSES``).
 
     Returns:
         T_world_pelvis0 (4, 4), world frame, m; a report: ``heading_deg``,
@@ -361,13 +389,13 @@ def initial_root_pose(
         raise ValueError(
             f"initial_root_pose: only {int(used.sum())} keypoints of camera {camera.name!r} are "
             f"detected with conf > {MIN_KEYPOINT_CONF} in {MIN_KEYPOINT_FRACTION:.0%} of the "
-            f"T-pose frames [{window_s[0]:.2f}, {window_s[1]:.2f}] s; need {MIN_KEYPOINTS}")
+            f"hold's frames [{window_s[0]:.2f}, {window_s[1]:.2f}] s; need {MIN_KEYPOINTS}")
     h = skeleton.standing_root_height()
     segments, offsets = skeleton.keypoints(track.layout)
-    # T-pose points with the root at (0, 0, h), heading 0: a root at (x, y, h) with heading psi
-    # puts them at Rz(psi) p0 + (x, y, 0)
+    # the pose's points with the root at (0, 0, h), heading 0: a root at (x, y, h) with
+    # heading psi puts them at Rz(psi) p0 + (x, y, 0)
     p0 = forward_kinematics(skeleton, _root_pose(0.0, 0.0, 0.0, h),
-                            skeleton.zero_pose()).points_world(segments, offsets)[used]
+                            pose_angles(skeleton, pose)).points_world(segments, offsets)[used]
     uv_obs = uv_obs[used]
 
     def points(params: np.ndarray) -> np.ndarray:
@@ -402,6 +430,7 @@ def initial_root_pose(
         "heading_deg": float(np.rad2deg(psi)),
         "root_position_m": [float(v) for v in T[:3, 3]],
         "reprojection_rms_px": float(np.sqrt(np.mean(error_px**2))),
+        "reprojection_cost": float(best.cost),
         "reprojection_max_px": float(error_px.max()),
         "keypoints_used": int(used.sum()),
         "frames": int(((track.t_s >= window_s[0]) & (track.t_s <= window_s[1])).sum()),
@@ -679,10 +708,10 @@ def estimate_clock_offset(
     R_world_imuworld: np.ndarray,
     R_bone_sensor: dict[str, np.ndarray],
     T_world_pelvis0: np.ndarray,
-    tpose_window_s: tuple[float, float],
+    hold_window_s: tuple[float, float],
     camera: str | None = None,
 ) -> tuple[float, dict]:
-    """IMU clock minus camera clock (s) from the foot stamp after the T-pose.
+    """IMU clock minus camera clock (s) from the foot stamp after the hold.
 
     1. :func:`find_stamp`: the stamping foot's IMU spike, within ``meta["event_stamp_s"]``
        +- 1 s (camera clock) if given, else within ``STAMP_SEARCH_S`` after the hold.
@@ -698,9 +727,9 @@ def estimate_clock_offset(
 
     Args:
         rec: the recording; skeleton: the subject's model.
-        R_world_imuworld, R_bone_sensor, T_world_pelvis0: the T-pose calibration (needed
+        R_world_imuworld, R_bone_sensor, T_world_pelvis0: the hold's calibration (needed
             roughly: a few degrees or centimetres off change the offset little).
-        tpose_window_s: the hold, s, camera clock.
+        hold_window_s: the hold, s, camera clock.
         camera: whose keypoints to use; the first camera with keypoints by default.
 
     Returns:
@@ -716,7 +745,7 @@ def estimate_clock_offset(
     if stamp_s is not None:
         search = (float(stamp_s) - 1.0, float(stamp_s) + 1.0)
     else:
-        search = (tpose_window_s[1], tpose_window_s[1] + STAMP_SEARCH_S)
+        search = (hold_window_s[1], hold_window_s[1] + STAMP_SEARCH_S)
     stamp = find_stamp(rec, R_world_imuworld, search)
     if stamp is None:
         return _fallback(f"no foot IMU (segment l_ankle / r_ankle) saw a stamp above "
@@ -757,30 +786,86 @@ def estimate_clock_offset(
 
 # --------------------------------------------------------------------------- calibrate
 
+# T-pose vs N-pose from the camera: the pose whose fit of the hold's keypoints costs this much
+# less than the other's is the one held
+MIN_POSE_COST_RATIO = 1.5
 
-def _tpose_calibration(rec: Recording, skeleton: Skeleton, window_s: tuple[float, float],
-                       clock_offset_s: float, reference: str | None, camera: str | None):
-    """Mountings, heading alignment and root pose for one hold and clock offset."""
-    R_tpose = mean_orientations(rec, window_s, clock_offset_s)
-    R_imuworld_pelvis0, R_bone_sensor = calibrate_mountings(R_tpose, reference)
-    report: dict = {"warnings": []}
+
+def _root_from_camera(rec: Recording, skeleton: Skeleton, camera: str | None,
+                      window_s: tuple[float, float], pose: str) -> tuple[np.ndarray, dict]:
+    """T_world_pelvis0 and its report: fitted to the camera's hold keypoints, or (without a
+    camera) the subject's own hold frame, root above the origin, heading 0."""
     if camera is not None:
-        T0, root_report = initial_root_pose(rec.keypoints[camera], rec.cameras[camera],
-                                            skeleton, window_s)
-        report.update(root_report)
-    else:
-        T0 = _root_pose(0.0, 0.0, 0.0, skeleton.standing_root_height())
-        report.update({"heading_deg": 0.0, "root_position_m": [float(v) for v in T0[:3, 3]],
-                       "reprojection_rms_px": None})
-        report["warnings"].append(
-            "no camera keypoints: the world frame is the subject's T-pose frame (x forward, "
-            "root above the origin), not a camera's")
+        T0, report = initial_root_pose(rec.keypoints[camera], rec.cameras[camera], skeleton,
+                                       window_s, pose)
+        return T0, report
+    T0 = _root_pose(0.0, 0.0, 0.0, skeleton.standing_root_height())
+    return T0, {"heading_deg": 0.0, "root_position_m": [float(v) for v in T0[:3, 3]],
+                "reprojection_rms_px": None}
+
+
+def _resolve_pose(rec: Recording, skeleton: Skeleton, pose: str, camera: str | None,
+                  window_s: tuple[float, float], reference: str,
+                  R_hold: dict[str, np.ndarray], walking_imu_s) -> tuple[str, dict, list]:
+    """The pose held: as given, else told by the camera's fit or the arms' swing
+    (``poses``). Returns (pose, report, warnings)."""
+    if pose != "auto":
+        if pose not in POSES:
+            raise ValueError(f"calibration pose {pose!r}: expected auto or one of "
+                             f"{', '.join(POSES)}")
+        return pose, {"pose_source": "given"}, []
+    report: dict = {}
+    if camera is not None:
+        costs = {}
+        for candidate in POSES:
+            try:
+                costs[candidate] = _root_from_camera(rec, skeleton, camera, window_s,
+                                                     candidate)[1]["reprojection_cost"]
+            except ValueError:
+                break
+        if len(costs) == len(POSES):
+            best, other = sorted(POSES, key=costs.get)
+            report["pose_camera_costs"] = costs
+            if costs[other] >= MIN_POSE_COST_RATIO * costs[best]:
+                return best, {**report, "pose_source": "camera"}, []
+    found, evidence = pose_from_arm_swing(rec.imus, reference, R_hold, walking_imu_s)
+    if evidence:
+        report["pose_arm_swing_deg"] = evidence
+    if found is not None:
+        return found, {**report, "pose_source": "arm swing while walking"}, []
+    arms = [name for name, imu in rec.imus.items() if imu.segment in ARM_SEGMENTS]
+    if not arms and camera is None:
+        return "tpose", {**report, "pose_source": "immaterial (no arm IMU, no camera)"}, []
+    return "tpose", {**report, "pose_source": "assumed"}, [
+        "could not tell a T-pose from an N-pose (the camera's fits are alike and there is no "
+        "walking to see the arms swing): a T-pose is assumed; pass --pose npose if the arms "
+        "were down"]
+
+
+def _hold_calibration(rec: Recording, skeleton: Skeleton, window_s: tuple[float, float],
+                      clock_offset_s: float, reference: str, camera: str | None,
+                      psi_rad: float, pose: str):
+    """Mountings, heading alignment and root pose for one hold, clock offset and pose."""
+    R_hold = mean_orientations(rec, window_s, clock_offset_s)
+    R_pb = pelvis_bone_rotations(skeleton, pose)
+    R_pelvis_bone = {s: R_pb[skeleton.joint_index(rec.imus[s].segment)] for s in R_hold}
+    R_imuworld_pelvis0, R_bone_sensor = calibrate_mountings(R_hold, reference, psi_rad,
+                                                            R_pelvis_bone)
+    T0, report = _root_from_camera(rec, skeleton, camera, window_s, pose)
     R_world_imuworld = rotation_z(yaw_of(T0[:3, :3])) @ R_imuworld_pelvis0.T
-    # the reference's tilt from the IMU world's vertical: its strap's tilt plus the subject's
-    # lean, both absorbed into its mounting
-    z = R_tpose[reference][:, 2]
-    report["reference_tilt_deg"] = float(np.rad2deg(np.arccos(np.clip(z[2], -1.0, 1.0))))
+    motion = hold_motion_deg(rec, window_s, clock_offset_s, R_hold)
+    sensors = {}
+    for sensor, R in R_bone_sensor.items():
+        text, off = describe_mounting(R)
+        sensors[sensor] = {
+            "segment": rec.imus[sensor].segment, "mounting": text, "off_axis_deg": off,
+            "tilt_deg": float(np.rad2deg(np.arccos(np.clip(R_hold[sensor][2, 2], -1, 1)))),
+            "hold_motion_deg": motion[sensor]}
+    report["sensors"] = sensors
     return R_world_imuworld, R_bone_sensor, T0, report
+
+
+MAX_HOLD_MOTION_DEG = 3.0  # a sensor moving more than this (RMS) during the hold: a warning
 
 
 def calibrate(
@@ -790,34 +875,51 @@ def calibrate(
     camera: str | None = None,
     clock_offset_s: float | None = None,
     min_hold_s: float = 1.0,
+    pose: str | None = None,
+    heading_axis: str | None = None,
 ) -> Calibration:
-    """Calibrate a recording from its T-pose hold and foot stamp (module docstring).
+    """Calibrate a recording from its still hold and foot stamp (module docstring).
 
     Args:
         rec: the recording (IMUs required; keypoints for the root pose and the clock offset).
         skeleton: the subject's body model.
-        layout_reference: the sensor strapped along its bone (``SensorLayout.reference``);
-            without one the subject's heading in the IMU world is unobservable (ValueError).
+        layout_reference: the sensor on the pelvis, whose orientation carries the subject's
+            heading (without one the heading is unobservable: ValueError).
         camera: the camera for the root pose and the stamp; the first with keypoints by
-            default. Without any, the world is the subject's T-pose frame and the clock
+            default. Without any, the world is the subject's hold frame and the clock
             offset falls back to 0 (both reported in ``report["warnings"]``).
         clock_offset_s: IMU clock minus camera clock, s, if known (then used as is,
             ``sync_method = "explicit"``); estimated from the foot stamp otherwise.
-        min_hold_s: the shortest acceptable T-pose hold, s, after trimming.
+        min_hold_s: the shortest acceptable hold, s, after trimming.
+        pose: the pose held, "tpose", "npose" or "auto" (default: ``meta["calibration_pose"]``,
+            else "auto": told by the camera or the arms' swing, ``_resolve_pose``).
+        heading_axis: the reference sensor's axis that points forward, e.g. "-z" (default:
+            ``meta["reference_heading_axis"]``, else the heading comes from walking; see
+            ``fgposer.estimator.heading``).
     """
     if not rec.imus:
-        raise ValueError(f"calibrate: recording {rec.name!r} has no IMU streams; the T-pose "
+        raise ValueError(f"calibrate: recording {rec.name!r} has no IMU streams; the "
                          f"calibration needs them")
     _check_reference(layout_reference, rec.imus)
     if camera is not None and camera not in rec.keypoints:
         raise ValueError(f"calibrate: no keypoint track for camera {camera!r}; tracks: "
                          f"{sorted(rec.keypoints) or 'none'}")
     camera = camera if camera is not None else next(iter(rec.keypoints), None)
+    pose = pose or str(rec.meta.get("calibration_pose", "auto"))
+    heading_axis = heading_axis or rec.meta.get("reference_heading_axis")
 
     offset0 = 0.0 if clock_offset_s is None else float(clock_offset_s)
     window, source = tpose_hold(rec, min_hold_s, offset0)
-    R_wi, R_bs, T0, report = _tpose_calibration(rec, skeleton, window, offset0,
-                                                layout_reference, camera)
+    R_hold = mean_orientations(rec, window, offset0)
+    psi, heading_report, warnings = subject_heading(
+        rec.imus, layout_reference, R_hold, window[1] + offset0,
+        None if heading_axis is None else str(heading_axis))
+    walking = heading_report.get("walking_window_s")
+    pose, pose_report, pose_warnings = _resolve_pose(rec, skeleton, pose, camera, window,
+                                                     layout_reference, R_hold, walking)
+    warnings += pose_warnings
+    R_wi, R_bs, T0, report = _hold_calibration(rec, skeleton, window, offset0,
+                                               layout_reference, camera, psi, pose)
     if clock_offset_s is not None:
         offset_s = offset0
         sync = {"sync_method": "explicit", "clock_offset_ms": 1e3 * offset_s}
@@ -830,13 +932,23 @@ def calibrate(
                 window = (window[0] + offset0 - offset_s, window[1] + offset0 - offset_s)
             else:
                 window = tpose_hold(rec, min_hold_s, offset_s)[0]
-            R_wi, R_bs, T0, report = _tpose_calibration(rec, skeleton, window, offset_s,
-                                                        layout_reference, camera)
-    warnings = report.pop("warnings") + sync.pop("warnings", [])
+            R_wi, R_bs, T0, report = _hold_calibration(rec, skeleton, window, offset_s,
+                                                       layout_reference, camera, psi, pose)
+    if camera is None:
+        warnings.append("no camera keypoints: the world frame is the subject's hold frame (x "
+                        "forward, root above the origin), not a camera's")
+    still = [s for s, v in report["sensors"].items() if v["hold_motion_deg"] > MAX_HOLD_MOTION_DEG]
+    if still:
+        warnings.append(f"the subject was not quite still in the hold: {', '.join(still)} "
+                        f"turned more than {MAX_HOLD_MOTION_DEG:g} deg (RMS)")
+    warnings += sync.pop("warnings", [])
     report.update(sync)
+    report.update(heading_report)
+    report.update(pose_report)
     report.update({
-        "tpose_window_s": [float(window[0]), float(window[1])],
-        "tpose_source": source,
+        "hold_window_s": [float(window[0]), float(window[1])],
+        "hold_source": source,
+        "pose": pose,
         "reference": layout_reference,
         "camera": camera,
         "imuworld_heading_deg": float(np.rad2deg(yaw_of(R_wi))),
@@ -844,5 +956,5 @@ def calibrate(
     })
     return Calibration(
         R_world_imuworld=R_wi, R_bone_sensor=R_bs, clock_offset_s=float(offset_s),
-        T_world_pelvis0=T0, tpose_window_s=(float(window[0]), float(window[1])),
-        report=report)
+        T_world_pelvis0=T0, hold_window_s=(float(window[0]), float(window[1])),
+        pose=pose, report=report)

@@ -14,6 +14,7 @@ from fgposer.estimator.backends import FixedLag, PerFrame
 from fgposer.estimator.calibration import Calibration, calibrate
 from fgposer.estimator.measurements import Measurements, build_measurements
 from fgposer.estimator.methods import MethodConfig
+from fgposer.estimator.poses import pose_angles
 from fgposer.estimator.problem import RESTARTED, TERMS, frame_factors, previous_from_pose
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache
@@ -71,18 +72,21 @@ class Estimator:
 
     def __init__(self, rec: Recording, method: MethodConfig, skeleton: Skeleton | None = None,
                  calibration: Calibration | None = None, clock_offset_s: float | None = None,
-                 reference: str | None = None):
-        """``reference``: the sensor strapped along its bone (default: the recording's
-        ``meta["sensor_reference"]``, else the sensor on the pelvis)."""
+                 reference: str | None = None, pose: str | None = None,
+                 heading_axis: str | None = None):
+        """``reference``: the sensor on the pelvis that carries the subject's heading
+        (default: the recording's ``meta["sensor_reference"]``, else the sensor on the
+        pelvis); ``pose`` and ``heading_axis``: see ``calibration.calibrate``."""
         self.rec = rec
         self.method = method
         self.skeleton = skeleton or Skeleton.from_height(rec.subject.height_m)
         on_pelvis = [name for name, imu in rec.imus.items() if imu.segment == "pelvis"]
-        reference = reference or rec.meta.get("sensor_reference") or (
+        named = rec.meta.get("sensor_reference")
+        reference = reference or (named if named in rec.imus else None) or (
             on_pelvis[0] if on_pelvis else None)
-        self.calibration = calibration or calibrate(rec, self.skeleton,
-                                                    layout_reference=reference,
-                                                    clock_offset_s=clock_offset_s)
+        self.calibration = calibration or calibrate(
+            rec, self.skeleton, layout_reference=reference, clock_offset_s=clock_offset_s,
+            pose=pose, heading_axis=heading_axis)
         self.meas: Measurements = build_measurements(rec, self.skeleton, self.calibration)
         self.cameras = {name: rec.cameras[name] for name in self.meas.keypoints}
         t = self.meas.t_s
@@ -101,7 +105,7 @@ class Estimator:
         solve_ms = np.zeros(F)
         diagnostics: dict[str, np.ndarray] = {}
         T_prev = self.calibration.T_world_pelvis0
-        q_prev = skel.zero_pose()
+        q_prev = pose_angles(skel, self.calibration.pose)
         prev = previous_from_pose(forward_kinematics(skel, T_prev, q_prev), self.cameras,
                                   meas.layout)
         backend = PerFrame(method, D) if not method.temporal else FixedLag(method, self.dt_s)

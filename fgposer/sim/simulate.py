@@ -49,6 +49,9 @@ def simulate(motion: Motion, sensors: SensorLayout, cameras: list[Camera],
         "source": "fgposer simulate", "motion": motion.name, "seed": int(seed),
         "noise_profile": noise.name, "sensor_layout": sensors.name,
         "keypoint_layout": keypoint_layout, "clock_offset_ms": 1000.0 * imu_truth.clock_offset_s,
+        # the simulator straps the layout's reference with its axes along its bone
+        **({"sensor_reference": sensors.reference, "reference_heading_axis": "+x"}
+           if sensors.reference is not None else {}),
         **{f"event_{k}_s": float(v) for k, v in motion.events.items()},
         **{f"motion_{k}": v for k, v in motion.meta.items()
            if isinstance(v, str | int | float | bool)},

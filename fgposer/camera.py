@@ -1,6 +1,6 @@
 """Pinhole camera with OpenCV's five-coefficient distortion, and ray casting onto z-planes.
 
-Frames (DESIGN.md §2): the camera frame is OpenCV's (x right, y down, z forward), the world
+Frames (docs/design.md §2): the camera frame is OpenCV's (x right, y down, z forward), the world
 frame is z up with the floor at z = 0, and the extrinsics ``T_cam_world`` map world points into
 the camera: ``p_cam = R_cam_world @ p_world + t_cam_world``. Pixels are (u, v) = (column, row)
 in px, measured as OpenCV does (pixel centres at integer coordinates); the image is taken to

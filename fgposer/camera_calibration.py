@@ -1,7 +1,7 @@
 """Camera calibration from chessboard images: intrinsics from several views, then the pose
 of the camera from one view of a board lying on the floor.
 
-Frames (DESIGN.md §2): the camera frame is OpenCV's (x right, y down, z forward); the world is
+Frames (docs/design.md §2): the camera frame is OpenCV's (x right, y down, z forward); the world is
 z up with the floor at z = 0. The *board frame* is OpenCV's: the inner corners of a board of
 ``cols x rows`` inner corners (a "9x6" board has 10 x 7 squares) sit at
 (i * square_m, j * square_m, 0), i = 0..cols-1 along the board's first axis (x), j = 0..rows-1

@@ -1,6 +1,6 @@
 """Rotation helpers on SO(3): exp/log, Jacobians, quaternions, Euler angles, validators.
 
-Conventions (DESIGN.md §2): rotation matrices map child-frame vectors into the parent frame
+Conventions (docs/design.md §2): rotation matrices map child-frame vectors into the parent frame
 (``R_a_b @ v_b = v_a``); quaternions are stored (w, x, y, z) and named ``quat_wxyz``; a tangent
 vector ``omega`` (rad) perturbs a rotation on the right, ``R · Exp(omega)``, as GTSAM does.
 

@@ -1,6 +1,6 @@
-"""Accuracy metrics of an estimated motion against the simulator's exact truth (DESIGN.md §6).
+"""Accuracy metrics of an estimated motion against the simulator's exact truth (docs/design.md §6).
 
-Every array is in the world frame (z up, floor at z = 0, DESIGN.md §2) and in metres; every
+Every array is in the world frame (z up, floor at z = 0, docs/design.md §2) and in metres; every
 function is pure numpy on arrays, frames along axis 0, sampled uniformly at ``rate_hz``.
 Names give the unit of the result: ``_m``, ``_cm``, ``_deg``, ``_m_s3``.
 

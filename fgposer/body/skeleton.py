@@ -1,6 +1,6 @@
 """The body model: a kinematic tree of 22 joints with 47 rotational DoF plus the 6-DoF root.
 
-Frames (DESIGN.md §2): the pelvis (root) frame has x forward, y left, z up. At zero joint
+Frames (docs/design.md §2): the pelvis (root) frame has x forward, y left, z up. At zero joint
 angles every bone frame is parallel to the pelvis frame and the body stands in a T-pose:
 arms horizontal along +y (left) and -y (right), palms down, legs straight down, feet
 pointing along +x.

@@ -5,7 +5,7 @@ exercise) and a builder that wraps it into one ``gtsam.CustomFactor`` per frame,
 over that term's measurements. All of a frame's factors share one forward-kinematics
 evaluation per linearisation point (:class:`fgposer.factors.frame.FrameCache`).
 
-Variables (DESIGN.md §4): ``X(t)`` a ``gtsam.Pose3`` (T_world_pelvis), ``Q(t)`` the joint
+Variables (docs/design.md §4): ``X(t)`` a ``gtsam.Pose3`` (T_world_pelvis), ``Q(t)`` the joint
 angles (a vector of the Skeleton's DoF, rad).
 """
 

@@ -11,7 +11,7 @@ linear system GTSAM builds is the one its Robust model would build; otherwise it
 residual whose half squared norm is rho(|e|), so that ``factor.error`` is the robust cost.
 
 The paper's term lambda * log(1 + a |r|^2) maps onto this with k = sqrt(2 lambda) and
-sigma = 1 / (k sqrt(a)) (DESIGN.md §4): :func:`cauchy_sigma`.
+sigma = 1 / (k sqrt(a)) (docs/design.md §4): :func:`cauchy_sigma`.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """BVH (Biovision hierarchy) motion reader.
 
 Reads the hierarchy and motion of a ``.bvh`` file into a :class:`BvhMotion` in fgposer's
-conventions (DESIGN.md §2):
+conventions (docs/design.md §2):
 
 * **Axes.** BVH is Y up; our world is Z up. The proper rotation ``M_OURS_BVH`` maps a BVH
   vector (x, y, z) to ours (x', y', z') = (z, x, y): BVH up (+Y) becomes our up (+z), BVH +Z

@@ -42,7 +42,7 @@ QUAT_RENORMALISE_TOLERANCE = 1e-2
 MATRIX_ORTHONORMAL_TOLERANCE = 1e-2
 # ... and a correction counts as one (in the reader's notes) beyond printing's rounding
 ROUNDING_TOLERANCE = 1e-5
-GRAVITY_M_S2 = 9.81  # as the estimator's world model writes g (DESIGN §4), m/s²
+GRAVITY_M_S2 = 9.81  # as the estimator's world model writes g (docs/design.md §4), m/s²
 STANDARD_GRAVITY_M_S2 = 9.80665  # 1 g, for files that give accelerations in g
 
 

@@ -1,6 +1,6 @@
 """Simulated camera rigs: cameras on a ring around the capture area, and rig files.
 
-Frames (DESIGN.md §2): world z up with the floor at z = 0; cameras are OpenCV cameras built
+Frames (docs/design.md §2): world z up with the floor at z = 0; cameras are OpenCV cameras built
 with :meth:`fgposer.camera.Camera.look_at` (no roll). An azimuth is measured in the floor
 plane, counter-clockwise seen from above (about +z), from the world +x axis unless said
 otherwise: a camera at azimuth a sits at centre + radius (cos a, sin a) and looks back at the

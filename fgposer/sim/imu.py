@@ -1,6 +1,6 @@
 """Simulated body-worn IMUs: orientation (AHRS output) and specific force, from a Motion.
 
-Sensor model (DESIGN.md §2)::
+Sensor model (docs/design.md §2)::
 
     R_imuworld_sensor(t) = R_err(t) · R_world_imuworld^T · R_world_bone(t) · R_bone_sensor
 
@@ -60,7 +60,7 @@ from fgposer.recording import ImuStream
 from fgposer.sim.motion import Motion
 from fgposer.sim.noise import ImuNoise
 
-# Gravity (m/s²) as DESIGN.md §4 writes it, g = (0, 0, -9.81) in the world frame: the rounded
+# Gravity (m/s²) as docs/design.md §4 writes it, g = (0, 0, -9.81) in the world frame: the rounded
 # 9.81, not standard gravity 9.80665, so the simulator and the acceleration factor agree.
 GRAVITY_M_S2 = 9.81
 G_WORLD_M_S2 = np.array([0.0, 0.0, -GRAVITY_M_S2])

@@ -11,7 +11,7 @@ Detector errors (``KeypointNoise``, configs/noise/*.toml), per frame f and keypo
 - person size s_f (px): the square root of the area of the box around the true pixels of the
   in-view keypoints (0 with fewer than two);
 - pixel noise: Gaussian, per axis, sigma = noise_scale * kappa_k * s_f with kappa_k = 2
-  oks_sigma_k (the OKS constant, DESIGN.md §4), times occluded_noise_factor for
+  oks_sigma_k (the OKS constant, docs/design.md §4), times occluded_noise_factor for
   self-occluded keypoints;
 - confidence: N(conf_visible_mean, conf_visible_std) for visible keypoints,
   N(conf_occluded_mean, conf_occluded_std) for self-occluded ones, clipped to [0.01, 1];

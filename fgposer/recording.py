@@ -19,9 +19,12 @@ import math
 import numbers
 import os
 import re
+import shutil
+import tempfile
 import tomllib
 import zipfile
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, NoReturn
@@ -428,11 +431,18 @@ class Recording:
 
 
 def save_recording(
-    rec: Recording, directory: str | os.PathLike, *, overwrite: bool = False
+    rec: Recording, directory: str | os.PathLike, *, overwrite: bool = False,
+    extras: Callable[[Path], None] | None = None,
 ) -> Path:
-    """Write ``rec`` to ``directory`` (created if needed) and return the directory's path.
+    """Write ``rec`` to ``directory`` and return the directory's path.
 
-    Raises FileExistsError if the directory already holds a recording, unless ``overwrite``.
+    Written whole or not at all: everything goes to a temporary folder beside ``directory``
+    (``extras``, if given, is called with it to add files of its own), which then replaces
+    ``directory``, so a failure leaves the earlier contents as they were and a new recording
+    never mixes with an old one's files.
+
+    Raises FileExistsError if the directory already holds a recording, unless ``overwrite``,
+    or if it holds anything other than a recording (that is never replaced).
     """
     root = Path(directory)
     manifest = root / MANIFEST_NAME
@@ -440,7 +450,40 @@ def save_recording(
         raise FileExistsError(
             f"{manifest}: a recording is already there; pass overwrite=True to replace it"
         )
-    root.mkdir(parents=True, exist_ok=True)
+    if root.exists() and not manifest.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise FileExistsError(
+            f"{root}: exists and is not a recording directory; expected a new or empty "
+            f"folder (nothing is written over other files)"
+        )
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
+    try:
+        _write_recording(rec, staging)
+        if extras is not None:
+            extras(staging)
+        _replace_directory(staging, root)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return root
+
+
+def _replace_directory(new: Path, target: Path) -> None:
+    """Move ``new`` to ``target``, replacing what is there (rename, not copy)."""
+    if not target.exists():
+        new.rename(target)
+        return
+    old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    target.rename(old)
+    try:
+        new.rename(target)
+    except BaseException:
+        old.rename(target)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_recording(rec: Recording, root: Path) -> None:
     subject: dict[str, Any] = {"height_m": rec.subject.height_m}
     if rec.subject.weight_kg is not None:
         subject["weight_kg"] = rec.subject.weight_kg
@@ -486,8 +529,7 @@ def save_recording(
         )
         doc["truth"] = {"file": rel, "joint_names": list(truth.joint_names)}
     header = f"# fgposer recording, format version {FORMAT_VERSION}: docs/recording-format.md\n"
-    manifest.write_text(header + tomli_w.dumps(doc), encoding="utf-8")
-    return root
+    (root / MANIFEST_NAME).write_text(header + tomli_w.dumps(doc), encoding="utf-8")
 
 
 # --------------------------------------------------------------------------- reading

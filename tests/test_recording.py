@@ -240,6 +240,35 @@ def test_save_refuses_to_overwrite(recording: Recording, saved: Path) -> None:
     save_recording(recording, saved, overwrite=True)
 
 
+def test_overwrite_leaves_no_file_of_the_earlier_recording(recording: Recording,
+                                                           saved: Path) -> None:
+    fewer = dataclasses.replace(recording, imus={"pelvis": recording.imus["pelvis"]})
+    save_recording(fewer, saved, overwrite=True)
+    assert sorted(p.name for p in (saved / "imu").iterdir()) == ["pelvis.npz"]
+    assert list(load_recording(saved).imus) == ["pelvis"]
+    assert [p.name for p in saved.parent.iterdir()] == [saved.name]  # no staging left
+
+
+def test_a_failed_save_keeps_the_earlier_recording(recording: Recording, saved: Path) -> None:
+    def fail(root: Path) -> None:
+        raise OSError("disk full")
+
+    fewer = dataclasses.replace(recording, imus={"pelvis": recording.imus["pelvis"]})
+    with pytest.raises(OSError, match="disk full"):
+        save_recording(fewer, saved, overwrite=True, extras=fail)
+    assert sorted(load_recording(saved).imus) == sorted(recording.imus)
+    assert [p.name for p in saved.parent.iterdir()] == [saved.name]
+
+
+def test_save_never_writes_over_a_folder_that_is_not_a_recording(recording: Recording,
+                                                                 tmp_path: Path) -> None:
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep me")
+    with pytest.raises(FileExistsError, match="not a recording directory"):
+        save_recording(recording, tmp_path / "mine", overwrite=True)
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
+
+
 # --------------------------------------------------------------------------- load failures
 
 

@@ -66,7 +66,6 @@ def simulate(motion: Motion, sensors: SensorLayout, cameras: list[Camera],
 def save_simulation(sim: Simulation, directory: str | Path, overwrite: bool = False) -> Path:
     """Write the recording and, beside it, ``sim_truth.npz`` (mountings, heading offset,
     biases, clock offset, per-camera keypoint truth flags)."""
-    root = save_recording(sim.recording, directory, overwrite=overwrite)
     arrays: dict[str, np.ndarray] = {
         "R_world_imuworld": sim.imu_truth.R_world_imuworld,
         "clock_offset_s": np.array(sim.imu_truth.clock_offset_s),
@@ -80,8 +79,9 @@ def save_simulation(sim: Simulation, directory: str | Path, overwrite: bool = Fa
         for field in ("motion_frame", "uv_true_px", "in_view", "occluded", "sigma_px",
                       "outlier", "missed", "swapped", "no_detection", "swap_perm"):
             arrays[f"keypoints/{camera}/{field}"] = getattr(truth, field)
-    np.savez_compressed(root / SIM_TRUTH_FILE, **arrays)
-    return root
+    return save_recording(sim.recording, directory, overwrite=overwrite,
+                          extras=lambda root: np.savez_compressed(root / SIM_TRUTH_FILE,
+                                                                  **arrays))
 
 
 def load_sim_truth(directory: str | Path) -> dict[str, np.ndarray] | None:

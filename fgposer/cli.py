@@ -192,6 +192,40 @@ def _metrics_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _print_calibration(calib) -> None:
+    """What the calibration found, for the user to check (stderr: stdout is for results)."""
+    r = calib.report
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr)
+
+    say(f"calibrated: hold {calib.hold_window_s[0]:.2f}-{calib.hold_window_s[1]:.2f} s "
+        f"({r.get('hold_source', '?')}); pose {calib.pose}: {r.get('pose_source', '?')}; "
+        f"clock offset {1e3 * calib.clock_offset_s:.1f} ms: {r.get('sync_method', 'n/a')}")
+    heading = r.get("heading_source")
+    if heading is not None:
+        line = f"  heading: from {heading}"
+        if "walking_steps" in r:
+            line += (f"; walking: {r['walking_steps']} steps, spread "
+                     f"{r['walking_spread_deg']:.0f} deg")
+        if "heading_vs_walking_deg" in r:
+            line += f", {r['heading_vs_walking_deg']:.0f} deg from the given axis"
+        say(line + f"; {r.get('reference', '?')} sensor tilted "
+            f"{r.get('reference_tilt_deg', float('nan')):.0f} deg from z up")
+    if r.get("reprojection_rms_px") is not None:
+        say(f"  root pose: fitted to camera {r.get('camera')}, reprojection RMS "
+            f"{r['reprojection_rms_px']:.1f} px")
+    sensors = r.get("sensors", {})
+    if sensors:
+        say(f"  {'sensor':10s} {'segment':10s} {'tilt':>5s} {'moved':>6s}  mounting (sensor axes "
+            f"on the bone, T-pose frame)")
+    for name, v in sensors.items():
+        say(f"  {name:10s} {v['segment']:10s} {v['tilt_deg']:4.0f}° {v['hold_motion_deg']:5.1f}°"
+            f"  {v['mounting']} ({v['off_axis_deg']:.0f}° off those axes)")
+    for warning in r.get("warnings", []):
+        say(f"warning: {warning}")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from fgposer.estimator.methods import load_method
     from fgposer.estimator.results import write_estimate
@@ -201,13 +235,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
     offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
-    estimator = Estimator(rec, method, clock_offset_s=offset, reference=args.reference)
-    calib = estimator.calibration
-    print(f"calibrated: hold {calib.hold_window_s[0]:.2f}-{calib.hold_window_s[1]:.2f} s, "
-          f"clock offset {1e3 * calib.clock_offset_s:.1f} ms "
-          f"({calib.report.get('sync_method', 'n/a')})", file=sys.stderr)
-    for warning in calib.report.get("warnings", []):
-        print(f"warning: {warning}", file=sys.stderr)
+    estimator = Estimator(rec, method, clock_offset_s=offset, reference=args.reference,
+                          pose=args.pose, heading_axis=args.heading_axis)
+    _print_calibration(estimator.calibration)
     est = estimator.run(_progress(method.name))
     doc = write_estimate(est, rec, args.output)
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
@@ -221,7 +251,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(_metrics_table([doc]))
     flagged = int((est.flags != 0).sum())
     if flagged:
-        print(f"{flagged} frames flagged (see {args.output}/frames.csv)")
+        from fgposer.estimator.problem import FLAG_NAMES
+
+        counts = ", ".join(f"{int((est.flags & bit != 0).sum())} {name.replace('_', ' ')}"
+                           for bit, name in FLAG_NAMES.items() if (est.flags & bit).any())
+        print(f"{flagged} of {len(est.flags)} frames flagged: {counts} (see "
+              f"{args.output}/frames.csv)")
     return 0
 
 
@@ -238,7 +273,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
     calibration, estimates, rows = None, [], []
     for method in methods:
-        estimator = Estimator(rec, method, calibration=calibration, clock_offset_s=offset)
+        estimator = Estimator(rec, method, calibration=calibration, clock_offset_s=offset,
+                              pose=args.pose, heading_axis=args.heading_axis)
+        if calibration is None:
+            _print_calibration(estimator.calibration)
         calibration = estimator.calibration
         est = estimator.run(_progress(method.name))
         estimates.append(est)
@@ -318,6 +356,42 @@ def _detect_camera(args: argparse.Namespace, track):
     capture.release()
     return Camera.from_intrinsics("cam0", width, height, float(width), float(width),
                                   width / 2.0, height / 2.0)
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from fgposer.io.importer import import_recording
+
+    rec, report = import_recording(
+        args.output, args.height, args.imu, args.imu_mapping, args.keypoints or [],
+        args.calibration, args.fps, columns=args.csv_columns,
+        openpose_layout=args.openpose_layout, sto_world=args.sto_world, pose=args.pose,
+        heading_axis=args.heading_axis, reference=args.reference,
+        clock_offset_ms=args.clock_offset_ms, weight_kg=args.weight, name=args.name,
+        overwrite=args.overwrite)
+    print(f"wrote {report.output}: {rec.name}, {len(rec.imus)} IMUs, {len(rec.keypoints)} "
+          f"camera(s), {rec.duration_s:.1f} s, subject {rec.subject.height_m:.2f} m")
+    print(f"IMUs ({len(report.sensors)}):")
+    for s in report.sensors:
+        acc = "" if s["accelerometer"] else ", no accelerometer"
+        print(f"  {s['name']:10s} {s['id']:>12s}  {s['rate_hz']:6.1f} Hz  "
+              f"{s['duration_s']:6.1f} s from {s['start_s']:5.2f} s  "
+              f"{s['dropped']:4d} dropped{acc}  ({s['file']})")
+        if s["notes"]:
+            print(f"  {'':10s} {'; '.join(s['notes'])}")
+    if report.left_out:
+        print(f"  left out (not in the mapping): {', '.join(report.left_out)}")
+    if report.cameras:
+        print(f"cameras ({len(report.cameras)}):")
+    for c in report.cameras:
+        print(f"  {c['name']:10s} {c['layout']:10s} {c['frames']:6d} frames at "
+              f"{c['fps']:.2f} Hz ({c['fps_source']}), subject found in "
+              f"{100 * c['detection_rate']:.1f}% of frames, "
+              f"{100 * c['keypoints_detected']:.1f}% of keypoints detected")
+    for warning in report.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    print(f"next: fgposer run {report.output} -o OUT"
+          + ("" if rec.keypoints else " --method imu-only"))
+    return 0
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -466,6 +540,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--reference", metavar="SENSOR",
                      help="the IMU strapped along its bone's axes (default: the one on the "
                           "pelvis); it fixes the subject's heading at calibration")
+    run.add_argument("--pose", choices=("auto", "tpose", "npose"),
+                     help="the pose held at the start: T-pose (arms out) or N-pose (arms "
+                          "down, as OpenSense calibrates); default the recording's, else told "
+                          "from the camera or the arms' swing")
+    run.add_argument("--heading-axis", metavar="AXIS",
+                     help="the reference sensor's axis that points forward, e.g. -z (like "
+                          "OpenSense's base_heading_axis); default the recording's, else the "
+                          "direction of the first steps of walking")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
     run.add_argument("--no-rrd", action="store_true", help="do not write OUT/timeline.rrd")
     run.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
@@ -477,6 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="comma-separated methods (default full,fixed-lag)")
     compare.add_argument("--lag", type=int, metavar="L")
     compare.add_argument("--clock-offset-ms", type=float, metavar="MS")
+    compare.add_argument("--pose", choices=("auto", "tpose", "npose"), help="as for run")
+    compare.add_argument("--heading-axis", metavar="AXIS", help="as for run")
     compare.add_argument("-o", "--output", required=True, metavar="OUT")
     compare.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     compare.set_defaults(func=_cmd_compare)
@@ -501,6 +585,55 @@ def build_parser() -> argparse.ArgumentParser:
     detect.add_argument("--max-frames", type=int, metavar="N")
     detect.add_argument("-o", "--output", required=True, metavar="OUT")
     detect.set_defaults(func=_cmd_detect)
+
+    imp = sub.add_parser(
+        "import", help="a recording from your own IMU files, keypoints and calibration",
+        description="Read a lab's own files into a recording for fgposer run. IMUs: "
+                    "xsens:DIR (MT Manager .txt exports), dot:DIR (Movella DOT CSV), "
+                    "sto:FILE (OpenSense orientations), csv:DIR (any CSV, with columns.toml). "
+                    "Keypoints: openpose:DIR@CAMERA or fgposer:DETECT_OUT[@CAMERA], one per "
+                    "camera. See docs/recording-format.md for how each field is read.")
+    imp.add_argument("-o", "--output", required=True, metavar="REC",
+                     help="the recording directory to write")
+    imp.add_argument("--height", type=float, required=True, metavar="M",
+                     help="the subject's height in metres")
+    imp.add_argument("--imu", required=True, metavar="FORMAT:PATH",
+                     help="xsens:DIR | dot:DIR | sto:FILE | csv:DIR")
+    imp.add_argument("--imu-mapping", metavar="FILE",
+                     help="which sensor is on which segment: an OpenSense myIMUMappings.xml, "
+                          "or a TOML with [imu.<file stem or sensor id>] segment = \"...\"")
+    imp.add_argument("--keypoints", action="append", metavar="FORMAT:PATH@CAMERA",
+                     help="openpose:DIR@CAMERA, or a fgposer detect output "
+                          "(fgposer:OUT[@CAMERA]); repeat for each camera")
+    imp.add_argument("--calibration", metavar="FILE",
+                     help="cameras: a Pose2Sim/Qualisys/Sports2D TOML or fgposer's camera TOML")
+    imp.add_argument("--fps", type=float, metavar="F",
+                     help="frame rate of a JSON folder that has no video beside it")
+    imp.add_argument("--csv-columns", metavar="TOML",
+                     help="for csv: the column mapping (default DIR/columns.toml)")
+    imp.add_argument("--openpose-layout", metavar="NAME",
+                     help="the JSON's keypoint model when the point count is ambiguous "
+                          "(25 points: body25, the default, or body25b)")
+    imp.add_argument("--sto-world", default="z-up", choices=("z-up", "y-up"),
+                     help="for sto: the world of its orientations (z-up as OpenSense's "
+                          "readers write it, the default; y-up after sensor_to_opensim_"
+                          "rotations)")
+    imp.add_argument("--pose", choices=("auto", "tpose", "npose"),
+                     help="the calibration pose held at the start (default: told from the "
+                          "data)")
+    imp.add_argument("--heading-axis", metavar="AXIS",
+                     help="the reference (pelvis) sensor's axis that points forward, e.g. "
+                          "-z (like OpenSense's base_heading_axis; default: from the first "
+                          "steps of walking)")
+    imp.add_argument("--reference", metavar="SENSOR",
+                     help="the sensor that carries the heading (default the pelvis one)")
+    imp.add_argument("--clock-offset-ms", type=float, metavar="MS",
+                     help="IMU clock minus camera clock, if known (else fgposer run "
+                          "estimates it from a foot stamp)")
+    imp.add_argument("--weight", type=float, metavar="KG", help="the subject's mass")
+    imp.add_argument("--name", help="the recording's name (default the IMU source's)")
+    imp.add_argument("--overwrite", action="store_true", help="replace a recording at REC")
+    imp.set_defaults(func=_cmd_import)
 
     calib = sub.add_parser("calibrate", help="camera intrinsics, the floor, or an import")
     calib.add_argument("what", choices=("intrinsics", "floor", "import"),

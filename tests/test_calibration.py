@@ -233,7 +233,7 @@ def test_explicit_clock_offset_is_used(clean, motion):
     sim, _ = clean
     cal = calibrate(sim.recording, motion.skeleton, clock_offset_s=0.025)
     assert cal.clock_offset_s == 0.025
-    assert cal.report["sync_method"] == "explicit"
+    assert cal.report["sync_method"] == "given"
     assert cal.report["clock_offset_ms"] == pytest.approx(25.0)
 
 
@@ -277,16 +277,17 @@ def test_layout_without_reference_raises(motion, layout):
 
 
 def test_imu_only_recording(clean, motion):
-    """Without a camera the world is the subject's T-pose frame and the offset is 0."""
+    """Without a camera the world is the subject's T-pose frame and the offset is 0 (there is
+    nothing to sync the IMUs to, so no warning about it)."""
     sim, _ = clean
     rec = replace(sim.recording, cameras={}, keypoints={})
     cal = calibrate(rec, motion.skeleton)
     skel = motion.skeleton
     np.testing.assert_allclose(cal.T_world_pelvis0[:3, :3], np.eye(3), atol=1e-12)
     np.testing.assert_allclose(cal.T_world_pelvis0[:3, 3], [0, 0, skel.standing_root_height()])
-    assert cal.clock_offset_s == 0.0 and cal.report["sync_method"] == "none"
+    assert cal.clock_offset_s == 0.0 and cal.report["sync_method"] == "not needed (no camera)"
     assert any("no camera" in w for w in cal.report["warnings"])
-    assert any("clock offset set to 0" in w for w in cal.report["warnings"])
+    assert not any("clock offset" in w for w in cal.report["warnings"])
     # bones are right up to the world's heading
     psi0 = np.deg2rad(HEADING_DEG)
     errors = bone_errors_deg(replace(cal, R_world_imuworld=rotation_z(psi0)

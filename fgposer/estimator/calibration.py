@@ -64,7 +64,7 @@ from fgposer.geometry import (
 )
 from fgposer.recording import ImuStream, KeypointTrack, Recording
 
-GRAVITY_M_S2 = 9.81  # DESIGN.md §4 writes g = (0, 0, -9.81) m/s²; the simulator uses the same
+GRAVITY_M_S2 = 9.81  # docs/design.md §4 writes g = (0, 0, -9.81) m/s²; the simulator uses the same
 
 # --- the hold ------------------------------------------------------------------------------
 # Trimmed off both ends of a hold (s): the subject settles into and leaves the pose slowly.
@@ -519,7 +519,7 @@ def find_stamp(rec: Recording, R_world_imuworld: np.ndarray,
     for segments in (("l_ankle", "r_ankle"), ("l_knee", "r_knee")):
         best = None
         for sensor, imu in rec.imus.items():
-            if imu.segment not in segments or len(imu.t_s) < 3:
+            if imu.segment not in segments or len(imu.t_s) < 3 or imu.acc_m_s2 is None:
                 continue
             inside = (imu.t_s >= search_s[0] - MAX_LAG_S) & (imu.t_s <= search_s[1] + MAX_LAG_S)
             if not inside.any():
@@ -698,7 +698,11 @@ def leg_reprojection_offset(
 
 def _fallback(reason: str, report: dict) -> tuple[float, dict]:
     report.update({"sync_method": "none", "clock_offset_ms": 0.0})
-    report["warnings"].append(f"clock offset set to 0: {reason}")
+    report["warnings"].append(
+        f"clock offset set to 0: {reason}. The camera and the IMUs are then only as well synced "
+        f"as their recorded timestamps: any difference in when their clocks started stays as "
+        f"a lag between what the camera sees and what the IMUs measure. Pass --clock-offset-ms "
+        f"if it is known, or stamp a foot once after the hold")
     return 0.0, report
 
 
@@ -739,14 +743,20 @@ def estimate_clock_offset(
     """
     report: dict = {"sync_correlation": None, "warnings": []}
     camera = camera if camera is not None else next(iter(rec.keypoints), None)
-    if camera is None or camera not in rec.keypoints:
-        return _fallback(f"no keypoint track (camera {camera!r}) to see the foot stamp", report)
+    if camera is None:
+        return _fallback("no camera keypoints to see a foot stamp in", report)
+    if camera not in rec.keypoints:
+        return _fallback(f"no keypoint track of camera {camera!r} to see the foot stamp in",
+                         report)
     stamp_s = rec.meta.get("event_stamp_s")
     if stamp_s is not None:
         search = (float(stamp_s) - 1.0, float(stamp_s) + 1.0)
     else:
         search = (hold_window_s[1], hold_window_s[1] + STAMP_SEARCH_S)
     stamp = find_stamp(rec, R_world_imuworld, search)
+    feet = [s for s, imu in rec.imus.items() if imu.segment in ("l_ankle", "r_ankle")]
+    if stamp is None and feet and all(rec.imus[s].acc_m_s2 is None for s in feet):
+        return _fallback("the foot IMUs have no accelerations to see a foot stamp in", report)
     if stamp is None:
         return _fallback(f"no foot IMU (segment l_ankle / r_ankle) saw a stamp above "
                          f"{MIN_STAMP_SPIKE_M_S2} m/s² in [{search[0]:.2f}, {search[1]:.2f}] s",
@@ -908,6 +918,11 @@ def calibrate(
     pose = pose or str(rec.meta.get("calibration_pose", "auto"))
     heading_axis = heading_axis or rec.meta.get("reference_heading_axis")
 
+    explicit = "given"
+    if clock_offset_s is None and rec.meta.get("given_clock_offset_ms") is not None:
+        clock_offset_s, explicit = float(rec.meta["given_clock_offset_ms"]) / 1e3, "given at import"
+    if clock_offset_s is None and camera is None:  # nothing to sync: the IMUs are the clock
+        clock_offset_s, explicit = 0.0, "not needed (no camera)"
     offset0 = 0.0 if clock_offset_s is None else float(clock_offset_s)
     window, source = tpose_hold(rec, min_hold_s, offset0)
     R_hold = mean_orientations(rec, window, offset0)
@@ -922,7 +937,7 @@ def calibrate(
                                                layout_reference, camera, psi, pose)
     if clock_offset_s is not None:
         offset_s = offset0
-        sync = {"sync_method": "explicit", "clock_offset_ms": 1e3 * offset_s}
+        sync = {"sync_method": explicit, "clock_offset_ms": 1e3 * offset_s}
     else:
         offset_s, sync = estimate_clock_offset(rec, skeleton, R_wi, R_bs, T0, window, camera)
         if offset_s != offset0:

@@ -34,7 +34,9 @@ class Measurements:
         imu_offsets: (N, 3) m assumed sensor positions on the bones (where straps usually go,
             fgposer.imu.nominal_sensor_position: a T-pose cannot calibrate them).
         R_world_bone: (F, N, 3, 3) measured bone orientations, NaN where missing.
-        acc_world: (F, N, 3) m/s^2 world acceleration of each sensor (gravity removed).
+        acc_world: (F, N, 3) m/s^2 world acceleration of each sensor (gravity removed; NaN
+            throughout for a sensor without accelerometer).
+        has_acc: (N,) whether each sensor has an accelerometer.
         keypoints: camera -> (uv (F, K, 2) px, conf (F, K)), on the same frames (conf 0 and
             NaN where a camera has no frame within half a period).
         layout: camera -> keypoint layout name.
@@ -49,6 +51,11 @@ class Measurements:
     keypoints: dict[str, tuple[np.ndarray, np.ndarray]]
     layout: dict[str, str]
     segment_names: tuple[str, ...] = ()  # (N,) joint names of imu_segments
+    has_acc: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.has_acc is None:
+            object.__setattr__(self, "has_acc", np.ones(len(self.sensors), dtype=bool))
 
     @property
     def n_frames(self) -> int:
@@ -77,8 +84,9 @@ def _slerp_rows(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
-def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray):
-    """Orientation (M, 4) and specific force (M, 3) at t_query, NaN where not covered."""
+def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray | None):
+    """Orientation (M, 4) and specific force (M, 3) at t_query, NaN where not covered (the
+    force NaN throughout without an accelerometer)."""
     i = np.clip(np.searchsorted(t_s, t_query) - 1, 0, len(t_s) - 2)
     t0, t1 = t_s[i], t_s[i + 1]
     u = np.clip((t_query - t0) / (t1 - t0), 0.0, 1.0)
@@ -86,7 +94,10 @@ def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndar
     covered = (t_query >= t_s[0] - 1e-9) & (t_query <= t_s[-1] + 1e-9)
     covered &= (t1 - t0) <= MAX_GAP_SAMPLES * period
     q = _slerp_rows(quat[i], quat[i + 1], u)
-    f = (1.0 - u)[:, None] * acc[i] + u[:, None] * acc[i + 1]
+    if acc is None:
+        f = np.full((len(t_query), 3), np.nan)
+    else:
+        f = (1.0 - u)[:, None] * acc[i] + u[:, None] * acc[i + 1]
     q[~covered] = np.nan
     f[~covered] = np.nan
     return q, f
@@ -137,4 +148,5 @@ def build_measurements(rec: Recording, skeleton: Skeleton, calibration: Calibrat
         t_s=t_s, sensors=sensors, imu_segments=segments,
         imu_offsets=np.array(offsets).reshape(-1, 3),
         R_world_bone=R_wb, acc_world=acc, keypoints=keypoints, layout=layout,
-        segment_names=tuple(skeleton.joint_names[j] for j in segments))
+        segment_names=tuple(skeleton.joint_names[j] for j in segments),
+        has_acc=np.array([rec.imus[s].acc_m_s2 is not None for s in sensors], dtype=bool))

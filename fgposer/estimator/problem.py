@@ -69,8 +69,28 @@ def previous_from_pose(pose: Pose, cameras: dict[str, Camera],
     return Previous(pose, uv, lowest_z, lowest_point)
 
 
-def foot_confidence(meas: Measurements, f: int, method: MethodConfig) -> dict[str, float]:
-    """c_g per foot from its IMU's gravity-free acceleration (1 if the foot has no IMU)."""
+# without an accelerometer (an orientation-only stream) the gate reads the foot's rate of
+# turn instead: a planted foot barely turns, a swinging one turns at 5-10 rad/s
+BETA_RATE_RAD_S = 2.0  # c_g = min(1, BETA_RATE / |w|), the analogue of beta_G / |a|
+STILL_ACC_M_S2 = 3.0  # a foot counts as still below this gravity-free acceleration ...
+STILL_RATE_RAD_S = 1.5  # ... and below this rate of turn (both fall off linearly to 0)
+
+
+def _foot_rate(meas: Measurements, f: int, i: int, dt_s: float) -> float:
+    """The foot IMU's rate of turn (rad/s) from frame f-1 to f; NaN where unknown."""
+    if f == 0:
+        return float("nan")
+    R0, R1 = meas.R_world_bone[f - 1, i], meas.R_world_bone[f, i]
+    if not (np.isfinite(R0).all() and np.isfinite(R1).all()):
+        return float("nan")
+    cos = np.clip(0.5 * (np.trace(R0.T @ R1) - 1.0), -1.0, 1.0)
+    return float(np.arccos(cos) / dt_s)
+
+
+def foot_confidence(meas: Measurements, f: int, method: MethodConfig,
+                    dt_s: float) -> dict[str, float]:
+    """c_g per foot from its IMU's gravity-free acceleration, or its rate of turn when the
+    IMU has no accelerometer (1 if the foot has no IMU, 0 where its IMU has no sample)."""
     w = method.weights.contact
     out = {}
     for side in ("l", "r"):
@@ -79,33 +99,33 @@ def foot_confidence(meas: Measurements, f: int, method: MethodConfig) -> dict[st
             out[side] = 1.0
             continue
         acc = meas.acc_world[f, i]
-        out[side] = float(contact_confidence(acc, w.beta_g_m_s2, w.epsilon_m_s2)) \
-            if np.isfinite(acc).all() else 0.0
+        if np.isfinite(acc).all():
+            out[side] = float(contact_confidence(acc, w.beta_g_m_s2, w.epsilon_m_s2))
+            continue
+        rate = _foot_rate(meas, f, i, dt_s) if not meas.has_acc[i] else float("nan")
+        out[side] = float(min(1.0, BETA_RATE_RAD_S / (rate + 1e-6))) if np.isfinite(rate) \
+            else 0.0
     return out
-
-
-STILL_ACC_M_S2 = 3.0  # a foot counts as still below this gravity-free acceleration ...
-STILL_RATE_RAD_S = 1.5  # ... and below this rate of turn (both fall off linearly to 0)
 
 
 def foot_stillness(meas: Measurements, f: int, dt_s: float) -> dict[str, float]:
     """How still each foot is in [0, 1], from its IMU's free acceleration and rate of turn
-    (0 without a foot IMU: then no foot is assumed planted)."""
+    (the rate alone for an IMU without accelerometer; 0 without a foot IMU: then no foot is
+    assumed planted)."""
     out = {}
     for side in ("l", "r"):
         i = meas.foot_sensor(side)
-        if i is None or meas.segment_names[i] != f"{side}_ankle" or f == 0:
+        if i is None or meas.segment_names[i] != f"{side}_ankle":
             out[side] = 0.0
             continue
+        rate = _foot_rate(meas, f, i, dt_s)
         acc = meas.acc_world[f, i]
-        R0, R1 = meas.R_world_bone[f - 1, i], meas.R_world_bone[f, i]
-        if not (np.isfinite(acc).all() and np.isfinite(R0).all() and np.isfinite(R1).all()):
+        if not np.isfinite(rate) or (meas.has_acc[i] and not np.isfinite(acc).all()):
             out[side] = 0.0
             continue
-        cos = np.clip(0.5 * (np.trace(R0.T @ R1) - 1.0), -1.0, 1.0)
-        rate = np.arccos(cos) / dt_s
-        out[side] = float(max(0.0, 1.0 - np.linalg.norm(acc) / STILL_ACC_M_S2)
-                          * max(0.0, 1.0 - rate / STILL_RATE_RAD_S))
+        still_acc = max(0.0, 1.0 - np.linalg.norm(acc) / STILL_ACC_M_S2) if meas.has_acc[i] \
+            else 1.0
+        out[side] = float(still_acc * max(0.0, 1.0 - rate / STILL_RATE_RAD_S))
     return out
 
 
@@ -135,7 +155,7 @@ def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodC
     add("orientation", orientation_factor(cache, f, meas.imu_segments, R_meas, W.orientation))
     add("rom", rom_factor(f, skel.rom_rad, W.rom))
 
-    confidence = foot_confidence(meas, f, method)
+    confidence = foot_confidence(meas, f, method, dt_s)
     lower = lower_foot(prev.lowest_z)
     if diagnostics is not None:
         diagnostics["contact_confidence"] = np.array([confidence["l"], confidence["r"]])

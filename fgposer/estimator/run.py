@@ -21,11 +21,16 @@ from fgposer.factors.frame import FrameCache
 from fgposer.geometry import log_so3
 from fgposer.recording import Recording
 
-# divergence guard: a frame whose root jumps farther than this, or whose cost exceeds the
-# running median by this factor, restarts the estimator from the last good frame
+# divergence guard: a frame whose root jumps farther than this from the last good frame (per
+# frame since it), or whose cost exceeds the running median by this factor, restarts the
+# estimator from the last good frame
 MAX_JUMP_M = 0.25  # in one frame (15 m/s at 60 Hz)
 MAX_TURN_RAD = np.deg2rad(45.0)
 MAX_COST_RATIO = 1e3
+# ... the median taken no lower than this: a still hold fits its orientations almost exactly
+# (costs ~1e-4 on real Xsens data), and the first steps after it must not look like a
+# divergence; a frame's cost is about half its residual count when the noise models are right
+MIN_COST_SCALE = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,10 +66,14 @@ class Estimate:
     measurements: Measurements | None = field(repr=False, default=None)
 
 
-def _jumped(T_a: np.ndarray, T_b: np.ndarray) -> bool:
+def _jumped(T_a: np.ndarray, T_b: np.ndarray, frames: int = 1) -> bool:
+    """Whether the root moved or turned implausibly far in ``frames`` frames from T_a to T_b
+    (the limits grow with ``frames``: after restarts the subject has moved on meanwhile)."""
+    if not np.isfinite(T_b).all():
+        return True
     move = np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])
     turn = np.linalg.norm(log_so3(T_a[:3, :3].T @ T_b[:3, :3]))
-    return bool(move > MAX_JUMP_M or turn > MAX_TURN_RAD or not np.isfinite(T_b).all())
+    return bool(move > MAX_JUMP_M * frames or turn > min(np.pi, MAX_TURN_RAD * frames))
 
 
 class Estimator:
@@ -111,7 +120,7 @@ class Estimator:
         backend = PerFrame(method, D) if not method.temporal else FixedLag(method, self.dt_s)
         window_start, anchor = 0, (T_prev, q_prev, 0.05)
         cost_history: list[float] = []
-        last_good = (T_prev, q_prev)
+        last_good, f_good = (T_prev, q_prev), -1
         for f in range(F):
             start = time.perf_counter()
             diag: dict = {}
@@ -145,8 +154,10 @@ class Estimator:
                 c = float(sum(x.error(estimate) for x in factors[term]))
                 costs[term][f] = c
                 total += c
-            diverged = failed or _jumped(T_prev, T_f) or not np.isfinite(q_f).all() or (
-                len(cost_history) > 30 and total > MAX_COST_RATIO * np.median(cost_history))
+            diverged = failed or _jumped(last_good[0], T_f, max(1, f - f_good)) \
+                or not np.isfinite(q_f).all() or (
+                    len(cost_history) > 30
+                    and total > MAX_COST_RATIO * max(MIN_COST_SCALE, np.median(cost_history)))
             if diverged:
                 # restart from the last good frame: its estimate becomes this frame's start
                 frame_flags |= RESTARTED
@@ -160,7 +171,7 @@ class Estimator:
                     estimate = None
             else:
                 cost_history.append(total)
-                last_good = (T_f, q_f)
+                last_good, f_good = (T_f, q_f), f
             T_on[f], q_on[f], flags[f] = T_f, q_f, frame_flags
             if method.temporal and estimate is not None:
                 back = f - method.lag

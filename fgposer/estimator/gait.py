@@ -274,18 +274,38 @@ def walking_heading(imus: dict[str, ImuStream], reference: str,
                           tuple(sorted(used)))
 
 
+HEEL_STRIKE_SEARCH_S = 0.4  # a heel strike is looked for this long before the foot is flat
+SWING_RATE_RAD_S = 2.0  # the foot turns faster than this in swing and just after the strike
+
+
 def foot_strikes(imu: ImuStream, after_s: float = -np.inf) -> np.ndarray:
-    """Times (s, IMU clock) of the foot's strikes: the largest |specific force| within 0.1 s
-    before to 0.05 s after each stance's start (the heel's impact comes just before the foot
-    is flat)."""
-    if imu.acc_m_s2 is None:
+    """Times (s, IMU clock) of the foot's heel strikes.
+
+    In swing the foot turns toes-up; when the heel lands it turns back toes-down to the
+    floor. The rate of turn therefore dips to a sharp minimum at the strike and rises again
+    (above ``SWING_RATE_RAD_S``) before the foot is flat. The strike is that minimum, within
+    ``HEEL_STRIKE_SEARCH_S`` before each stance (:func:`stance`) starts; a stance without one
+    (a foot set down flat, a shuffle) gives no strike. On the OpenSense Xsens walk the
+    minimum falls on the knee's full extension at the end of swing, to a sample or two, and
+    0.1-0.2 s before the foot is flat (which a stance start or the largest impact would
+    give instead). Empty without an accelerometer (no stance detection)."""
+    if imu.acc_m_s2 is None or len(imu.t_s) < 3:
         return np.zeros(0)
     t = imu.t_s
-    magnitude = np.linalg.norm(imu.acc_m_s2, axis=1)
+    rate = np.linalg.norm(angular_velocity_world(imu), axis=1)
     out = []
     for a, _ in _runs(stance(imu)):
-        near = (t >= t[a] - 0.1) & (t <= t[a] + 0.05)
-        if t[a] < after_s or not near.any():
+        if t[a] < after_s:
             continue
-        out.append(t[near][int(np.argmax(magnitude[near]))])
+        idx = np.flatnonzero((t >= t[a] - HEEL_STRIKE_SEARCH_S) & (t <= t[a]))
+        best = None
+        for j in range(1, len(idx) - 1):
+            k = idx[j]
+            if rate[k] <= rate[k - 1] and rate[k] <= rate[k + 1] \
+                    and rate[k + 1:a + 1].max(initial=0.0) > SWING_RATE_RAD_S \
+                    and rate[idx[0]:k].max(initial=0.0) > SWING_RATE_RAD_S \
+                    and (best is None or rate[k] < rate[best]):
+                best = k
+        if best is not None:
+            out.append(t[best])
     return np.array(out)

@@ -15,6 +15,7 @@ import numpy as np
 import fgposer
 from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
 from fgposer.imu import load_sensor_layout
+from fgposer.io.atomic import staged_directory
 
 _DEPENDENCIES = ("numpy", "gtsam", "opencv-python-headless", "onnxruntime", "rerun-sdk",
                  "tomli-w")
@@ -226,7 +227,17 @@ def _print_calibration(calib) -> None:
         say(f"warning: {warning}")
 
 
+def _check_output(path: str, marker: str, what: str) -> None:
+    """Refuse an output folder that holds other files before any work is done."""
+    out = Path(path)
+    if out.exists() and not (out / marker).exists() and (not out.is_dir()
+                                                         or any(out.iterdir())):
+        raise FileExistsError(f"{out}: exists and is not {what}; expected a new or empty "
+                              f"folder (nothing is written over other files)")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
+    from fgposer import viz
     from fgposer.estimator.methods import load_method
     from fgposer.estimator.results import write_estimate
     from fgposer.estimator.run import Estimator
@@ -234,19 +245,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
+    _check_output(args.output, "frames.csv", "an fgposer run output")
     offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
     estimator = Estimator(rec, method, clock_offset_s=offset, reference=args.reference,
                           pose=args.pose, heading_axis=args.heading_axis)
     _print_calibration(estimator.calibration)
     est = estimator.run(_progress(method.name))
-    doc = write_estimate(est, rec, args.output)
+    with staged_directory(args.output, "frames.csv", "an fgposer run output") as stage:
+        doc = write_estimate(est, rec, stage)
+        if not args.no_rrd:
+            viz.write_timeline(stage / "timeline.rrd", rec, [est])
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
     if not args.no_rrd:
-        from fgposer import viz
-
-        path = viz.write_timeline(Path(args.output) / "timeline.rrd", rec, [est],
-                                  spawn=args.spawn)
+        path = Path(args.output) / "timeline.rrd"
         print(f"timeline: rerun {path}")
+        if args.spawn:
+            viz.spawn_viewer(path)
     if "online" in doc:
         print(_metrics_table([doc]))
     flagged = int((est.flags != 0).sum())
@@ -268,10 +282,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from fgposer.recording import load_recording
 
     rec = load_recording(args.directory)
+    _check_output(args.output, "timeline.rrd", "an fgposer compare output")
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
     methods = [load_method(name, lag=args.lag) for name in names]  # fail before any work
     offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
-    calibration, estimates, rows = None, [], []
+    calibration, estimates = None, []
     for method in methods:
         estimator = Estimator(rec, method, calibration=calibration, clock_offset_s=offset,
                               pose=args.pose, heading_axis=args.heading_axis)
@@ -280,9 +295,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         calibration = estimator.calibration
         est = estimator.run(_progress(method.name))
         estimates.append(est)
-        rows.append(write_estimate(est, rec, Path(args.output) / method.name))
-    path = viz.write_timeline(Path(args.output) / "timeline.rrd", rec, estimates,
-                              spawn=args.spawn)
+    with staged_directory(args.output, "timeline.rrd", "an fgposer compare output") as stage:
+        rows = [write_estimate(est, rec, stage / est.method) for est in estimates]
+        viz.write_timeline(stage / "timeline.rrd", rec, estimates)
+    path = Path(args.output) / "timeline.rrd"
+    if args.spawn:
+        viz.spawn_viewer(path)
     if rec.truth is not None:
         print(_metrics_table(rows))
     print(f"timeline with {', '.join(names)} side by side: rerun {path}")

@@ -10,6 +10,7 @@ from fgposer.estimator.methods import load_method
 from fgposer.estimator.results import write_estimate
 from fgposer.estimator.run import Estimator
 from fgposer.imu import load_sensor_layout
+from fgposer.io.atomic import staged_directory
 from fgposer.sim.cameras import cameras_for_motion
 from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import save_simulation, simulate
@@ -26,11 +27,9 @@ def run_demo(out: str | Path, duration_s: float = 60.0, seed: int = 0,
     write everything under ``out``: the recording, per method its poses, flags, costs and
     metrics, and ``timeline.rrd`` with the methods side by side. Returns each method's
     metrics."""
-    out = Path(out)
     motion = make_walk(WalkParams(duration_s=duration_s, path="circle"))
     sim = simulate(motion, load_sensor_layout("totalcapture13"), cameras_for_motion(motion, 1),
                    load_noise_profile("realistic"), seed=seed)
-    save_simulation(sim, out / "recording", overwrite=True)
     results, estimates = [], []
     calibration = None
     for name in methods:
@@ -38,6 +37,9 @@ def run_demo(out: str | Path, duration_s: float = 60.0, seed: int = 0,
         calibration = estimator.calibration  # calibrate once, use it for every method
         est = estimator.run(progress(name) if progress else None)
         estimates.append(est)
-        results.append(write_estimate(est, sim.recording, out / name))
-    write_timeline(out / "timeline.rrd", sim.recording, estimates)
+    # written whole at the end: a rerun replaces the last demo, an interrupted one leaves it
+    with staged_directory(out, "timeline.rrd", "an fgposer demo output") as stage:
+        save_simulation(sim, stage / "recording")
+        results = [write_estimate(est, sim.recording, stage / est.method) for est in estimates]
+        write_timeline(stage / "timeline.rrd", sim.recording, estimates)
     return results

@@ -19,8 +19,6 @@ import math
 import numbers
 import os
 import re
-import shutil
-import tempfile
 import tomllib
 import zipfile
 import zlib
@@ -36,6 +34,7 @@ from fgposer.body.keypoints import LAYOUTS
 from fgposer.body.segments import canonical_segment
 from fgposer.camera import Camera
 from fgposer.geometry import check_finite, check_quat_wxyz, check_rotation_matrix, check_shape
+from fgposer.io.atomic import staged_directory
 
 FORMAT_VERSION = 1
 MANIFEST_NAME = "recording.toml"
@@ -445,42 +444,11 @@ def save_recording(
     or if it holds anything other than a recording (that is never replaced).
     """
     root = Path(directory)
-    manifest = root / MANIFEST_NAME
-    if manifest.exists() and not overwrite:
-        raise FileExistsError(
-            f"{manifest}: a recording is already there; pass overwrite=True to replace it"
-        )
-    if root.exists() and not manifest.exists() and (not root.is_dir() or any(root.iterdir())):
-        raise FileExistsError(
-            f"{root}: exists and is not a recording directory; expected a new or empty "
-            f"folder (nothing is written over other files)"
-        )
-    root.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.", dir=root.parent))
-    try:
+    with staged_directory(root, MANIFEST_NAME, "a recording", overwrite) as staging:
         _write_recording(rec, staging)
         if extras is not None:
             extras(staging)
-        _replace_directory(staging, root)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return root
-
-
-def _replace_directory(new: Path, target: Path) -> None:
-    """Move ``new`` to ``target``, replacing what is there (rename, not copy)."""
-    if not target.exists():
-        new.rename(target)
-        return
-    old = target.with_name(f".{target.name}.old-{os.getpid()}")
-    target.rename(old)
-    try:
-        new.rename(target)
-    except BaseException:
-        old.rename(target)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def _write_recording(rec: Recording, root: Path) -> None:

@@ -230,6 +230,14 @@ def write_timeline(path: str | Path, rec: Recording, estimates: list[Estimate],
     return path
 
 
+def spawn_viewer(path: str | Path) -> None:
+    """Open a saved timeline in the rerun viewer without waiting for it to close."""
+    import subprocess
+    import sys
+
+    subprocess.Popen([sys.executable, "-m", "rerun", str(path)])
+
+
 def view(path: str | Path) -> None:
     """Open a saved timeline in the rerun viewer."""
     import subprocess

@@ -76,6 +76,18 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
         assert (out / name).is_file()
     bad = run("run", str(rec), "--method", "nonsense", "-o", str(out))
     assert bad.returncode == 2 and "unknown method 'nonsense'" in bad.stderr
+    # a second run replaces the first whole: fixed-lag's smoothed poses, then none again
+    assert run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out)).returncode == 0
+    assert (out / "poses_smoothed.csv").is_file()
+    assert run("run", str(rec), "--method", "full", "--no-rrd", "-o", str(out)).returncode == 0
+    assert not (out / "poses_smoothed.csv").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "rec"]  # no staging left
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    refused = run("run", str(rec), "--method", "full", "-o", str(mine))
+    assert refused.returncode == 2 and "is not an fgposer run output" in refused.stderr
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
 
 
 def test_demo_runs_three_methods(tmp_path):

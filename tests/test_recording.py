@@ -264,7 +264,7 @@ def test_save_never_writes_over_a_folder_that_is_not_a_recording(recording: Reco
                                                                  tmp_path: Path) -> None:
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("keep me")
-    with pytest.raises(FileExistsError, match="not a recording directory"):
+    with pytest.raises(FileExistsError, match="is not a recording"):
         save_recording(recording, tmp_path / "mine", overwrite=True)
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
 

@@ -1,0 +1,59 @@
+"""Outputs written whole or not at all: a folder is built beside its target and swapped in.
+
+A failed or interrupted write leaves the earlier contents as they were, and a new output never
+mixes with an earlier one's files (a method that writes no ``poses_smoothed.csv`` does not
+leave the last run's behind). A folder that holds anything but an earlier output of the same
+kind is never replaced.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+
+def replace_directory(new: Path, target: Path) -> None:
+    """Move ``new`` to ``target``, replacing what is there (renames, not copies)."""
+    if not target.exists():
+        new.rename(target)
+        return
+    old = target.with_name(f".{target.name}.old-{os.getpid()}")
+    target.rename(old)
+    try:
+        new.rename(target)
+    except BaseException:
+        old.rename(target)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+@contextmanager
+def staged_directory(target: str | os.PathLike, marker: str, what: str,
+                     overwrite: bool = True) -> Iterator[Path]:
+    """Yield an empty staging folder beside ``target``; on success it replaces ``target``.
+
+    ``marker`` is a file every output of this kind has (``recording.toml``, ``frames.csv``):
+    ``target`` is replaced only if it is absent, empty or holds ``marker`` (and, then, only
+    with ``overwrite``); else FileExistsError naming it.
+    """
+    target = Path(target)
+    if target.exists():
+        earlier = (target / marker).exists()
+        if earlier and not overwrite:
+            raise FileExistsError(f"{target}: {what} is already there; pass --overwrite to "
+                                  f"replace it")
+        if not earlier and (not target.is_dir() or any(target.iterdir())):
+            raise FileExistsError(f"{target}: exists and is not {what}; expected a new or "
+                                  f"empty folder (nothing is written over other files)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        yield staging
+        replace_directory(staging, target)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise

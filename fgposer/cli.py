@@ -340,7 +340,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     camera = _detect_camera(args, track)
     rec = Recording(name=Path(args.video).stem, subject=Subject(height_m=args.height),
                     cameras={camera.name: camera}, keypoints={camera.name: track},
-                    meta={"source": f"fgposer detect {args.model}", "video": str(args.video),
+                    meta={"source": f"fgposer detect {args.model}",
+                          "video": str(Path(args.video).resolve()),
                           "camera_calibrated": args.calibration is not None})
     save_recording(rec, out / "recording", overwrite=True)
     fps = 1.0 / float(np.median(np.diff(track.t_s))) if len(track.t_s) > 1 else 30.0
@@ -361,13 +362,15 @@ def _detect_camera(args: argparse.Namespace, track):
     from fgposer.camera import Camera
 
     if args.calibration is not None:
-        from fgposer.io.calibration_toml import read_calibration_toml
+        from fgposer.io.calibration_toml import find_camera, read_cameras
 
-        cameras = read_calibration_toml(args.calibration)
-        name = args.camera or next(iter(cameras))
-        if name not in cameras:
-            raise ValueError(f"{args.calibration}: no camera {name!r}; it has {list(cameras)}")
-        return cameras[name]
+        cameras = read_cameras(args.calibration)
+        if args.camera is None:
+            if len(cameras) > 1:
+                raise ValueError(f"{args.calibration}: {len(cameras)} cameras "
+                                 f"({', '.join(cameras)}); pass --camera NAME")
+            return next(iter(cameras.values()))
+        return find_camera(cameras, args.camera, str(args.calibration))
     capture = cv2.VideoCapture(str(args.video))
     width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH))
     height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
@@ -630,8 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("--csv-columns", metavar="TOML",
                      help="for csv: the column mapping (default DIR/columns.toml)")
     imp.add_argument("--openpose-layout", metavar="NAME",
-                     help="the JSON's keypoint model when the point count is ambiguous "
-                          "(25 points: body25, the default, or body25b)")
+                     help="the JSON's keypoint model (default: told from the file; 25 points "
+                          "are BODY_25 or BODY_25B as the points' places on the body say)")
     imp.add_argument("--sto-world", default="z-up", choices=("z-up", "y-up"),
                      help="for sto: the world of its orientations (z-up as OpenSense's "
                           "readers write it, the default; y-up after sensor_to_opensim_"

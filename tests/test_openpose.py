@@ -386,3 +386,27 @@ def test_pose2sim_video_beside_and_fps(trial):
         video = video_beside(folder / f"pose/cam0{c}_json")
         assert video == folder / f"videos/cam0{c}.mp4"
         assert video_fps(video) == pytest.approx(60.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("layout", ["body25", "body25b"])
+def test_25_points_are_told_apart_without_a_layout(tmp_path, layout):
+    """BODY_25 and BODY_25B both have 25 points; a walk's JSON is read as the right one."""
+    from fgposer.imu import load_sensor_layout
+    from fgposer.sim.cameras import cameras_for_motion
+    from fgposer.sim.noise import load_noise_profile
+    from fgposer.sim.simulate import simulate
+    from fgposer.sim.walk import WalkParams, make_walk
+
+    motion = make_walk(WalkParams(duration_s=6.0))
+    sim = simulate(motion, load_sensor_layout("sparse6"), cameras_for_motion(motion, 1),
+                   load_noise_profile("harsh"), 4, keypoint_layout=layout)
+    track = next(iter(sim.recording.keypoints.values()))
+    write_openpose_json(track, tmp_path, "cam01", fps=60.0)
+    assert read_openpose(tmp_path, fps=60.0).layout == layout
+
+
+def test_pose2sim_demo_json_is_told_to_be_body25b():
+    """The demo's Config.toml says pose_model = 'BODY_25B'; its JSON has no layout in it."""
+    folder = _trial("S00_P00_T01_BalancingTrial")
+    for c in (2, 4):  # cam04 sees the subject from behind: no face
+        assert read_openpose(folder / f"pose/cam0{c}_json").layout == "body25b"

@@ -240,8 +240,9 @@ def read_openpose(
     """Read OpenPose JSON files (a folder, or a list of files) into the subject's track.
 
     ``layout`` is one of :data:`FILE_LAYOUTS` (``"body25"``, ``"body25b"``, ``"coco18"``,
-    ``"halpe26"``, ``"coco133"``, ...) or None to assume it from the point count (25 ->
-    body25, see :data:`LAYOUT_FROM_COUNT`). The track's layout is our one
+    ``"halpe26"``, ``"coco133"``, ...) or None to tell it from the point count
+    (:data:`LAYOUT_FROM_COUNT`; 25 points are BODY_25 or BODY_25B as :func:`tell_body25`
+    finds). The track's layout is our one
     (``FILE_LAYOUTS[layout][1]``: coco18 -> coco17, coco133 -> coco23). Frames are ordered by
     the frame number n in the file names and timed ``t_s = n / fps`` (fps in Hz; see
     :func:`video_fps`). The subject is chosen and followed as in :func:`follow_subject`
@@ -257,6 +258,7 @@ def read_openpose(
         )
     files = _json_files(source)
     people = [_read_people(f) for f in files]
+    inferred = layout is None
     n_points = FILE_LAYOUTS[layout][0] if layout is not None else None
     for path, frame in zip(files, people, strict=True):
         for i, p in enumerate(frame):
@@ -277,6 +279,8 @@ def read_openpose(
             f"{files[0].parent}: nobody in any of the {len(files)} files, so the layout "
             f"cannot be told from the point count; pass layout"
         )
+    if layout == "body25" and inferred:
+        layout = tell_body25(people)
     ours = FILE_LAYOUTS[layout][1]
     if layout in OURS_FROM_FILE:
         people = [[p[OURS_FROM_FILE[layout]] for p in frame] for frame in people]
@@ -291,6 +295,38 @@ def read_openpose(
     return KeypointTrack(
         layout=ours, names=LAYOUTS[ours].names, t_s=t_s, uv_px=uv_px, conf=conf
     )
+
+
+# BODY_25 and BODY_25B both have 25 points. Points 15 and 16 are the eyes in BODY_25 (the top
+# of the person) and the ankles in BODY_25B (the bottom), points 11 and 14 the ankles in BODY_25
+# and a hip and a knee in BODY_25B: the height of the first pair less that of the second, as a
+# fraction of the person's height in the image, is about -0.9 for BODY_25 and +0.3 for BODY_25B
+# (measured on the Pose2Sim demo's BODY_25B JSON and on simulated BODY_25 / BODY_25B tracks,
+# 5-95 % ranges -0.97..-0.76 and +0.19..+0.47) for anyone upright.
+BODY25B_MIN_HEIGHT_DIFF = 0.0
+
+
+def tell_body25(people: list[list[np.ndarray]]) -> str:
+    """"body25" or "body25b" for 25-point people (frames of (25, 3) arrays), from where
+    points 11, 14, 15 and 16 sit on the person (see above); "body25", OpenPose's default, when
+    the people do not tell (nobody upright, or too few points)."""
+    diffs = []
+    for frame in people:
+        for p in frame:
+            seen = p[:, 2] > 0
+            if seen.sum() < 8:
+                continue
+            v = p[:, 1]
+            top, bottom = v[seen].min(), v[seen].max()
+            first = [k for k in (15, 16) if seen[k]]
+            second = [k for k in (11, 14) if seen[k]]
+            if bottom <= top or not first or not second:
+                continue
+            diffs.append((v[first].mean() - v[second].mean()) / (bottom - top))
+    if not diffs:
+        return "body25"
+    median = float(np.median(diffs))
+    return "body25b" if median > BODY25B_MIN_HEIGHT_DIFF else "body25"
 
 
 # --------------------------------------------------------------------------- JSON writing

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from write_xsens import write_imu_mappings_xml, write_orientations_sto, write_xsens_txt
 
 from fgposer.cli import main
 from fgposer.geometry import matrix_to_quat_wxyz, rotation_z
@@ -22,7 +23,6 @@ from fgposer.io.importer import (
 )
 from fgposer.io.imu_files import SensorSamples
 from fgposer.recording import load_recording
-from tests.write_xsens import write_imu_mappings_xml, write_orientations_sto, write_xsens_txt
 
 RATE_HZ = 100.0
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 
 from fgposer.cli import main
-from tests.conftest import SHARED_DATA
 
 OPENSENSE = SHARED_DATA / "opensense"
 WINDOW_S = (7.25, 15.0)

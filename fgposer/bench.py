@@ -84,24 +84,21 @@ def suite(data_dir: str | Path = "../shared/data", quick: bool = False, cameras:
 
 
 def _motion(seq: Sequence):
-    from fgposer.io.bvh import read_bvh
-    from fgposer.sim.motion import prepend_tpose
-    from fgposer.sim.retarget import retarget
-    from fgposer.sim.walk import WalkParams, make_walk
+    from fgposer.pipeline import load_motion
+    from fgposer.sim.walk import WalkParams
 
     if seq.motion.startswith("walk:"):
         _, path, seconds = seq.motion.split(":")
-        return make_walk(WalkParams(path=path, duration_s=float(seconds)))
-    motion, _ = retarget(read_bvh(seq.motion, drop_lead_in=True))
-    return prepend_tpose(motion)
+        return load_motion("walk", walk=WalkParams(path=path, duration_s=float(seconds)))[0]
+    return load_motion(seq.motion)[0]
 
 
 def run_sequence(seq: Sequence) -> dict:
     """Simulate one sequence, calibrate once, run every method: a JSON-able result."""
     from fgposer.estimator.methods import load_method
     from fgposer.estimator.results import metrics
-    from fgposer.estimator.run import Estimator
     from fgposer.imu import load_sensor_layout
+    from fgposer.pipeline import estimate_methods
     from fgposer.sim.cameras import cameras_for_motion
     from fgposer.sim.noise import load_noise_profile
     from fgposer.sim.simulate import simulate
@@ -114,13 +111,10 @@ def run_sequence(seq: Sequence) -> dict:
                    load_noise_profile(seq.noise), seq.seed)
     out = {"sequence": seq.name, "duration_s": motion.duration_s, "methods": {},
            "imus": len(layout)}
-    calibration = None
-    for name, lag in seq.methods:
-        estimator = Estimator(sim.recording, load_method(name, config=seq.weights, lag=lag),
-                              motion.skeleton, calibration)
-        calibration = estimator.calibration
+    methods = [load_method(name, config=seq.weights, lag=lag) for name, lag in seq.methods]
+    estimates, calibration = estimate_methods(sim.recording, methods, motion.skeleton)
+    for (name, lag), est in zip(seq.methods, estimates, strict=True):
         label = name if lag is None else f"{name} L{lag}"
-        est = estimator.run()
         out["methods"][label] = doc = metrics(est, sim.recording)
         if seq.series:
             from fgposer.estimator.results import truth_frames

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_rotation_matrix, check_shape, exp_so3
 
 # Depth (m) below which a point counts as not in front of the camera; projections clamp the
@@ -63,7 +64,7 @@ def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _check_positive_int(value: Any, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, Integral) or value <= 0:
-        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        raise FgposerError(f"{name}: expected a positive integer, got {value!r}")
     return int(value)
 
 
@@ -93,17 +94,17 @@ class Camera:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
+            raise FgposerError(f"name: expected a non-empty string, got {self.name!r}")
         _check_positive_int(self.width_px, "width_px")
         _check_positive_int(self.height_px, "height_px")
         K = check_finite(check_shape(self.K, (3, 3), "K"), "K")
         if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ValueError(
+            raise FgposerError(
                 f"K: expected positive focal lengths, got fx = {K[0, 0]}, fy = {K[1, 1]}"
             )
         expected_zeros = K[[0, 1, 2, 2], [1, 0, 0, 1]]
         if np.any(expected_zeros != 0.0) or K[2, 2] != 1.0:
-            raise ValueError(
+            raise FgposerError(
                 f"K: expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (zero skew), got {K.tolist()}"
             )
         dist = check_finite(check_shape(self.dist, (5,), "dist (k1, k2, p1, p2, k3)"), "dist")
@@ -177,14 +178,14 @@ class Camera:
         up = check_finite(check_shape(up_world, (3,), "up_world"), "up_world")
         forward = target - position
         if np.linalg.norm(forward) < 1e-9:
-            raise ValueError(
+            raise FgposerError(
                 "look_at: expected target_world away from position_world, "
                 f"both are {position.tolist()}"
             )
         z_cam = forward / np.linalg.norm(forward)
         x_cam = np.cross(z_cam, up)
         if np.linalg.norm(x_cam) < 1e-9 * max(np.linalg.norm(up), 1e-300):
-            raise ValueError(
+            raise FgposerError(
                 f"look_at: the optical axis {z_cam.tolist()} is parallel to "
                 f"up_world {up.tolist()}; choose another up_world"
             )
@@ -229,14 +230,14 @@ class Camera:
         (3 numbers, Rodrigues vector in rad). Other keys are ignored.
         """
         if not isinstance(d, Mapping):
-            raise ValueError(f"{where}: expected a table of camera keys, got {type(d).__name__}")
+            raise FgposerError(f"{where}: expected a table of camera keys, got {type(d).__name__}")
         required = ("name", "width_px", "height_px", "K", "dist", "t_cam_world")
         for key in required:
             if key not in d:
-                raise ValueError(f"{where}: missing camera key '{key}'")
+                raise FgposerError(f"{where}: missing camera key '{key}'")
         has_R, has_rvec = "R_cam_world" in d, "rvec_cam_world" in d
         if has_R == has_rvec:
-            raise ValueError(
+            raise FgposerError(
                 f"{where}: expected exactly one of the camera keys 'R_cam_world' "
                 f"or 'rvec_cam_world', got {'both' if has_R else 'neither'}"
             )
@@ -245,12 +246,12 @@ class Camera:
             try:
                 value = np.array(d[key], dtype=float)
             except (TypeError, ValueError) as err:
-                raise ValueError(
+                raise FgposerError(
                     f"{where}: camera key '{key}': expected numbers of shape "
                     f"{shape}, got {d[key]!r}"
                 ) from err
             if value.shape != shape:
-                raise ValueError(
+                raise FgposerError(
                     f"{where}: camera key '{key}': expected shape {shape}, got {value.shape}"
                 )
             return value
@@ -271,7 +272,7 @@ class Camera:
         try:
             return cls(**fields)
         except ValueError as err:  # a field-level check in __post_init__
-            raise ValueError(f"{where}: camera key {err}") from err
+            raise FgposerError(f"{where}: camera key {err}") from err
 
     # ------------------------------------------------------------------ pose
 
@@ -432,7 +433,7 @@ class Camera:
         (1.1 times) the largest one found at the image corners.
         """
         if not isinstance(margin_px, Real):
-            raise ValueError(f"margin_px: expected a number of px, got {margin_px!r}")
+            raise FgposerError(f"margin_px: expected a number of px, got {margin_px!r}")
         uv_px, depth = self.project(p_world)
         u, v = uv_px[:, 0], uv_px[:, 1]
         inside = (

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike
 
 from fgposer.camera import Camera
 from fgposer.config import load_toml
+from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_shape, rotation_z
 
 # Fewest board views calibrate_intrinsics accepts: each view gives 8 constraints on the
@@ -56,7 +57,7 @@ def parse_board(board: str) -> tuple[int, int]:
     """"9x6" -> (cols, rows) inner corners; ValueError for anything else."""
     parts = board.lower().replace(" ", "").split("x") if isinstance(board, str) else []
     if len(parts) != 2 or not all(p.isdigit() for p in parts):
-        raise ValueError(f"board: expected inner corners as 'COLSxROWS' (e.g. '9x6'), "
+        raise FgposerError(f"board: expected inner corners as 'COLSxROWS' (e.g. '9x6'), "
                          f"got {board!r}")
     cols, rows = int(parts[0]), int(parts[1])
     _check_board(cols, rows, 1.0)
@@ -66,9 +67,9 @@ def parse_board(board: str) -> tuple[int, int]:
 def _check_board(cols: int, rows: int, square_m: float) -> None:
     for name, value in (("cols", cols), ("rows", rows)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 2:
-            raise ValueError(f"{name}: expected at least 2 inner corners, got {value!r}")
+            raise FgposerError(f"{name}: expected at least 2 inner corners, got {value!r}")
     if not np.isfinite(square_m) or square_m <= 0:
-        raise ValueError(f"square_m: expected a positive square size in m, got {square_m!r}")
+        raise FgposerError(f"square_m: expected a positive square size in m, got {square_m!r}")
 
 
 def board_points(cols: int, rows: int, square_m: float) -> np.ndarray:
@@ -85,7 +86,7 @@ def _gray(image: np.ndarray, where: str) -> np.ndarray:
         code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
         image = cv2.cvtColor(image, code)
     if image.ndim != 2 or image.size == 0:
-        raise ValueError(f"{where}: expected a grey (H, W) or BGR (H, W, 3) image, "
+        raise FgposerError(f"{where}: expected a grey (H, W) or BGR (H, W, 3) image, "
                          f"got shape {image.shape}")
     if image.dtype != np.uint8:
         image = np.clip(image, 0, 255).astype(np.uint8)
@@ -173,7 +174,7 @@ def calibrate_intrinsics(
     """
     _check_board(cols, rows, square_m)
     if len(images) < MIN_INTRINSIC_VIEWS:
-        raise ValueError(f"calibrate_intrinsics: expected at least {MIN_INTRINSIC_VIEWS} "
+        raise FgposerError(f"calibrate_intrinsics: expected at least {MIN_INTRINSIC_VIEWS} "
                          f"views of the board, got {len(images)}")
     names = [f"image {k}" + (f" ({im})" if isinstance(im, str | Path) else "")
              for k, im in enumerate(images)]
@@ -184,7 +185,7 @@ def calibrate_intrinsics(
         if size is None:
             size = gray.shape[::-1]
         elif gray.shape[::-1] != size:
-            raise ValueError(f"calibrate_intrinsics: {name} is {gray.shape[1]} x "
+            raise FgposerError(f"calibrate_intrinsics: {name} is {gray.shape[1]} x "
                              f"{gray.shape[0]} px, expected {size[0]} x {size[1]} px as the "
                              f"first image")
         corners = find_corners(gray, cols, rows)
@@ -193,7 +194,7 @@ def calibrate_intrinsics(
         else:
             image_points.append(corners.astype(np.float32))
     if missing:
-        raise ValueError(f"calibrate_intrinsics: no {cols}x{rows} chessboard found in "
+        raise FgposerError(f"calibrate_intrinsics: no {cols}x{rows} chessboard found in "
                          f"{', '.join(missing)}; remove these images or check --board "
                          f"(inner corners, not squares)")
     rms_px, K, dist, rvecs, tvecs = cv2.calibrateCamera(
@@ -258,11 +259,11 @@ def calibrate_floor(
     gray = _load(image, where)
     corners = find_corners(gray, cols, rows)
     if corners is None:
-        raise ValueError(f"calibrate_floor: no {cols}x{rows} chessboard found in {where}")
+        raise FgposerError(f"calibrate_floor: no {cols}x{rows} chessboard found in {where}")
     object_points = board_points(cols, rows, square_m)
     ok, rvec, tvec = cv2.solvePnP(object_points, corners, K, dist, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
-        raise ValueError(f"calibrate_floor: cv2.solvePnP failed on {where}")
+        raise FgposerError(f"calibrate_floor: cv2.solvePnP failed on {where}")
     rvec, tvec = cv2.solvePnPRefineLM(object_points, corners, K, dist, rvec, tvec)
     R_cam_board = cv2.Rodrigues(rvec)[0]
     t_cam_board = tvec.ravel()
@@ -284,7 +285,7 @@ def read_image(path: str | Path) -> np.ndarray:
     """A grey (H, W) uint8 image from a file; ValueError naming the path if unreadable."""
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
-        raise ValueError(f"{path}: cannot read the image (missing file or unknown format)")
+        raise FgposerError(f"{path}: cannot read the image (missing file or unknown format)")
     return image
 
 
@@ -300,20 +301,20 @@ def load_intrinsics(path: str | Path) -> tuple[np.ndarray, np.ndarray, int, int]
     out = []
     for key, shape in (("K", (3, 3)), ("dist", (5,))):
         if key not in doc:
-            raise ValueError(f"{path}: missing key '{key}'")
+            raise FgposerError(f"{path}: missing key '{key}'")
         try:
             value = np.array(doc[key], dtype=float)
         except (TypeError, ValueError) as err:
-            raise ValueError(f"{path}: key '{key}': expected numbers of shape {shape}") from err
+            raise FgposerError(f"{path}: key '{key}': expected numbers of shape {shape}") from err
         if value.shape != shape or not np.all(np.isfinite(value)):
-            raise ValueError(f"{path}: key '{key}': expected finite numbers of shape {shape}, "
+            raise FgposerError(f"{path}: key '{key}': expected finite numbers of shape {shape}, "
                              f"got {doc[key]!r}")
         out.append(value)
     size = []
     for key in ("width_px", "height_px"):
         value = doc.get(key)
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise ValueError(f"{path}: key '{key}': expected a positive integer, got {value!r}")
+            raise FgposerError(f"{path}: key '{key}': expected a positive integer, got {value!r}")
         size.append(value)
     return out[0], out[1], size[0], size[1]
 
@@ -352,13 +353,13 @@ def calibrate_cli_floor(
     yaw_deg: float = 0.0,
 ) -> Camera:
     """Floor calibration of an image file with intrinsics from a TOML file (see
-    :func:`calibrate_floor`); write the camera with fgposer.sim.cameras.save_camera_rig.
+    :func:`calibrate_floor`); write the camera with fgposer.io.camera_rig.save_camera_rig.
     ValueError if the image size differs from the one the intrinsics were calibrated at."""
     cols, rows = parse_board(board)
     K, dist, width_px, height_px = load_intrinsics(intrinsics_toml)
     image_height_px, image_width_px = read_image(path).shape
     if (image_width_px, image_height_px) != (width_px, height_px):
-        raise ValueError(f"{path}: image is {image_width_px} x {image_height_px} px, but "
+        raise FgposerError(f"{path}: image is {image_width_px} x {image_height_px} px, but "
                          f"{intrinsics_toml} was calibrated at {width_px} x {height_px} px")
     return calibrate_floor(Path(path), K, dist, cols, rows, square_m, name=name,
                            origin_offset_m=origin_offset_m, yaw_deg=yaw_deg)

@@ -14,12 +14,11 @@ import numpy as np
 
 import fgposer
 from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
-from fgposer.imu import load_sensor_layout
-from fgposer.io.atomic import staged_directory
+from fgposer.errors import FgposerError, MissingFileError
+from fgposer.imu import available_sensor_layouts, load_sensor_layout
 
 _DEPENDENCIES = ("numpy", "gtsam", "opencv-python-headless", "onnxruntime", "rerun-sdk",
                  "tomli-w")
-_SENSOR_LAYOUTS = ("totalcapture13", "sparse6")
 
 
 def _versions() -> dict[str, str]:
@@ -59,15 +58,32 @@ def _body_summary(height_m: float) -> dict:
         "root_dof": 6,
         "skeleton": joints,
         "keypoint_layouts": {name: layout.n for name, layout in LAYOUTS.items()},
-        "sensor_layouts": {name: len(load_sensor_layout(name)) for name in _SENSOR_LAYOUTS},
+        "sensor_layouts": {name: len(load_sensor_layout(name))
+                           for name in available_sensor_layouts()},
     }
 
 
+def _methods_summary() -> dict[str, str]:
+    """Each method preset (configs/methods, discovered) -> its backend and solver."""
+    from fgposer.estimator.methods import available_methods, load_method
+
+    out = {}
+    for name in available_methods():
+        m = load_method(name)
+        out[name] = f"{m.backend}, {m.solver}" + (f", lag {m.lag}" if m.temporal else "")
+    return out
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
+    from fgposer.sim.noise import available_noise_profiles
+
     versions = _versions()
     body = _body_summary(args.height)
+    methods = _methods_summary()
+    noise = available_noise_profiles()
     if args.json:
-        print(json.dumps({"versions": versions, "body": body}, indent=2))
+        print(json.dumps({"versions": versions, "body": body, "methods": methods,
+                          "noise_profiles": noise}, indent=2))
         return 0
     print("fgposer " + versions.pop("fgposer"))
     for name, ver in versions.items():
@@ -83,28 +99,24 @@ def _cmd_info(args: argparse.Namespace) -> int:
                                              for k, n in body["keypoint_layouts"].items()))
     print("sensor layouts:   " + ", ".join(f"{k} ({n} IMUs)"
                                              for k, n in body["sensor_layouts"].items()))
+    print("methods:          " + ", ".join(f"{k} ({v})" for k, v in methods.items()))
+    print("noise profiles:   " + ", ".join(noise))
     return 0
 
 
 def _load_motion(args: argparse.Namespace):
-    from fgposer.io.bvh import read_bvh
-    from fgposer.sim.motion import prepend_tpose
-    from fgposer.sim.retarget import load_mapping, retarget
-    from fgposer.sim.walk import WalkParams, make_walk
+    from fgposer.pipeline import load_motion
+    from fgposer.sim.walk import WalkParams
 
-    if args.motion == "walk":
-        params = WalkParams(height_m=args.height, speed_m_s=args.speed, path=args.path,
-                            duration_s=args.duration)
-        return make_walk(params), None
-    bvh = read_bvh(args.motion, drop_lead_in=True)
-    mapping = load_mapping(args.mapping) if args.mapping else None
-    motion, report = retarget(bvh, mapping)
-    return prepend_tpose(motion), report
+    walk = WalkParams(height_m=args.height, speed_m_s=args.speed, path=args.path,
+                      duration_s=args.duration) if args.motion == "walk" else None
+    return load_motion(args.motion, args.mapping, walk)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from fgposer.imu import load_sensor_layout
-    from fgposer.sim.cameras import cameras_for_motion, load_camera_rig
+    from fgposer.io.camera_rig import load_camera_rig
+    from fgposer.sim.cameras import cameras_for_motion
     from fgposer.sim.noise import load_noise_profile
     from fgposer.sim.simulate import save_simulation, simulate
 
@@ -227,34 +239,34 @@ def _print_calibration(calib) -> None:
         say(f"warning: {warning}")
 
 
-def _check_output(path: str, marker: str, what: str) -> None:
-    """Refuse an output folder that holds other files before any work is done."""
-    out = Path(path)
-    if out.exists() and not (out / marker).exists() and (not out.is_dir()
-                                                         or any(out.iterdir())):
-        raise FileExistsError(f"{out}: exists and is not {what}; expected a new or empty "
-                              f"folder (nothing is written over other files)")
+def _clock_offset_s(args: argparse.Namespace) -> float | None:
+    return None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
+
+
+def _flag_summary(est, output: str) -> str | None:
+    from fgposer.estimator.flags import FLAG_NAMES
+
+    flagged = int((est.flags != 0).sum())
+    if not flagged:
+        return None
+    counts = ", ".join(f"{int((est.flags & bit != 0).sum())} {name.replace('_', ' ')}"
+                       for bit, name in FLAG_NAMES.items() if (est.flags & bit).any())
+    return f"{flagged} of {len(est.flags)} frames flagged: {counts} (see {output}/frames.csv)"
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from fgposer import viz
+    from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
-    from fgposer.estimator.results import write_estimate
-    from fgposer.estimator.run import Estimator
     from fgposer.recording import load_recording
 
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
-    _check_output(args.output, "frames.csv", "an fgposer run output")
-    offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
-    estimator = Estimator(rec, method, clock_offset_s=offset, reference=args.reference,
-                          pose=args.pose, heading_axis=args.heading_axis)
-    _print_calibration(estimator.calibration)
-    est = estimator.run(_progress(method.name))
-    with staged_directory(args.output, "frames.csv", "an fgposer run output") as stage:
-        doc = write_estimate(est, rec, stage)
-        if not args.no_rrd:
-            viz.write_timeline(stage / "timeline.rrd", rec, [est])
+    pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
+    (est,), _ = pipeline.estimate_methods(
+        rec, [method], clock_offset_s=_clock_offset_s(args), reference=args.reference,
+        pose=args.pose, heading_axis=args.heading_axis, progress=_progress,
+        on_calibrated=_print_calibration)
+    doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd)
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
     if not args.no_rrd:
         path = Path(args.output) / "timeline.rrd"
@@ -263,41 +275,28 @@ def _cmd_run(args: argparse.Namespace) -> int:
             viz.spawn_viewer(path)
     if "online" in doc:
         print(_metrics_table([doc]))
-    flagged = int((est.flags != 0).sum())
-    if flagged:
-        from fgposer.estimator.problem import FLAG_NAMES
-
-        counts = ", ".join(f"{int((est.flags & bit != 0).sum())} {name.replace('_', ' ')}"
-                           for bit, name in FLAG_NAMES.items() if (est.flags & bit).any())
-        print(f"{flagged} of {len(est.flags)} frames flagged: {counts} (see "
-              f"{args.output}/frames.csv)")
+    summary = _flag_summary(est, args.output)
+    if summary:
+        print(summary)
     return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from fgposer import viz
+    from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
-    from fgposer.estimator.results import write_estimate
-    from fgposer.estimator.run import Estimator
     from fgposer.recording import load_recording
 
     rec = load_recording(args.directory)
-    _check_output(args.output, "timeline.rrd", "an fgposer compare output")
+    pipeline.check_output(args.output, pipeline.COMPARE_MARKER, "an fgposer compare output")
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not names:
+        raise FgposerError(f"--methods {args.methods!r}: expected method names separated by "
+                         f"commas, e.g. full,fixed-lag")
     methods = [load_method(name, lag=args.lag) for name in names]  # fail before any work
-    offset = None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
-    calibration, estimates = None, []
-    for method in methods:
-        estimator = Estimator(rec, method, calibration=calibration, clock_offset_s=offset,
-                              pose=args.pose, heading_axis=args.heading_axis)
-        if calibration is None:
-            _print_calibration(estimator.calibration)
-        calibration = estimator.calibration
-        est = estimator.run(_progress(method.name))
-        estimates.append(est)
-    with staged_directory(args.output, "timeline.rrd", "an fgposer compare output") as stage:
-        rows = [write_estimate(est, rec, stage / est.method) for est in estimates]
-        viz.write_timeline(stage / "timeline.rrd", rec, estimates)
+    estimates, _ = pipeline.estimate_methods(
+        rec, methods, clock_offset_s=_clock_offset_s(args), pose=args.pose,
+        heading_axis=args.heading_axis, progress=_progress, on_calibrated=_print_calibration)
+    rows = pipeline.write_comparison(args.output, rec, estimates)
     path = Path(args.output) / "timeline.rrd"
     if args.spawn:
         viz.spawn_viewer(path)
@@ -314,7 +313,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if path.is_dir():
         path = path / "timeline.rrd"
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no timeline here (fgposer run writes OUT/timeline.rrd)")
+        raise MissingFileError(f"{path}: no timeline here (fgposer run writes OUT/timeline.rrd)")
     viz.view(path)
     return 0
 
@@ -325,6 +324,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     from fgposer.detect.video import detect_video
     from fgposer.io.openpose import write_openpose_json
     from fgposer.recording import Recording, Subject, save_recording
+    from fgposer.timing import sample_rate_hz
 
     kind, _, variant = args.model.partition("-")
     if kind == "movenet":
@@ -332,7 +332,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     elif kind == "blazepose":
         detector = BlazePose(variant or "full", models_dir=args.models_dir)
     else:
-        raise ValueError(f"--model: expected movenet-lightning, movenet-thunder, "
+        raise FgposerError(f"--model: expected movenet-lightning, movenet-thunder, "
                          f"blazepose-full or blazepose-lite, got {args.model!r}")
     track = detect_video(args.video, detector, progress=_progress(f"detect {args.model}"),
                          max_frames=args.max_frames)
@@ -344,7 +344,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
                           "video": str(Path(args.video).resolve()),
                           "camera_calibrated": args.calibration is not None})
     save_recording(rec, out / "recording", overwrite=True)
-    fps = 1.0 / float(np.median(np.diff(track.t_s))) if len(track.t_s) > 1 else 30.0
+    fps = sample_rate_hz(track.t_s, fallback=30.0)
     write_openpose_json(track, out / "openpose_json", Path(args.video).stem, fps=fps)
     detected = float((track.conf > 0).mean())
     print(f"wrote {out}/recording and {out}/openpose_json: {len(track.t_s)} frames, "
@@ -367,7 +367,7 @@ def _detect_camera(args: argparse.Namespace, track):
         cameras = read_cameras(args.calibration)
         if args.camera is None:
             if len(cameras) > 1:
-                raise ValueError(f"{args.calibration}: {len(cameras)} cameras "
+                raise FgposerError(f"{args.calibration}: {len(cameras)} cameras "
                                  f"({', '.join(cameras)}); pass --camera NAME")
             return next(iter(cameras.values()))
         return find_camera(cameras, args.camera, str(args.calibration))
@@ -417,7 +417,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from fgposer import camera_calibration as cc
-    from fgposer.sim.cameras import save_camera_rig
+    from fgposer.io.camera_rig import save_camera_rig
 
     if args.what == "intrinsics":
         result = cc.calibrate_cli_intrinsics(args.inputs, args.board, args.square)
@@ -426,7 +426,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
               f"px, RMS reprojection {result['rms_px']:.3f} px over {len(args.inputs)} images")
     elif args.what == "floor":
         if args.intrinsics is None or len(args.inputs) != 1:
-            raise ValueError("calibrate floor: expected one IMAGE and --intrinsics TOML")
+            raise FgposerError("calibrate floor: expected one IMAGE and --intrinsics TOML")
         camera = cc.calibrate_cli_floor(args.inputs[0], args.intrinsics, args.board,
                                         args.square, name=args.name, yaw_deg=args.yaw)
         save_camera_rig([camera], args.output)
@@ -484,7 +484,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     try:
         import optuna  # noqa: F401
     except ModuleNotFoundError:
-        raise ValueError("tune needs Optuna: pip install 'fgposer[tune]'") from None
+        raise FgposerError("tune needs Optuna: pip install 'fgposer[tune]'") from None
     from fgposer.tune import tune, tuning_split, write_weights
 
     split = tuning_split(quick=args.quick)
@@ -513,6 +513,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from fgposer.estimator.methods import available_methods
+    from fgposer.sim.noise import available_noise_profiles
+
     parser = argparse.ArgumentParser(
         prog="fgposer",
         description="Online 3D human motion capture from body-worn IMUs and one camera.",
@@ -529,11 +532,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--motion", default="walk", metavar="walk|PATH.bvh",
                      help="the procedural walk (default) or a BVH file to retarget")
     sim.add_argument("--sensors", default="totalcapture13", metavar="NAME|PATH",
-                     help="sensor layout: totalcapture13 (default), sparse6, or a TOML file")
+                     help=f"sensor layout: {', '.join(available_sensor_layouts())} (default "
+                          f"totalcapture13), or a TOML file")
     sim.add_argument("--cameras", default="1", metavar="N|PATH",
                      help="number of cameras placed around the motion, or a camera rig TOML")
     sim.add_argument("--noise", default="realistic", metavar="NAME|PATH",
-                     help="noise profile: clean, realistic (default), harsh, or a TOML file")
+                     help=f"noise profile: {', '.join(available_noise_profiles())} (default "
+                          f"realistic), or a TOML file")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--layout", default="coco17",
                      help="keypoint layout: coco17 (default), body25, body25b, blazepose33")
@@ -552,8 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="estimate the poses of a recording")
     run.add_argument("directory", metavar="DIR", help="a recording directory")
     run.add_argument("--method", default="fixed-lag",
-                     help="imu-only, no-contact, full-w1, full, fixed-lag (default) or a "
-                          "method TOML")
+                     help=f"{', '.join(available_methods())} (default fixed-lag; configs/"
+                          f"methods), or a method TOML")
     run.add_argument("--lag", type=int, metavar="L", help="window length in frames")
     run.add_argument("--config", metavar="PATH", help="weights TOML (e.g. from fgposer tune)")
     run.add_argument("--clock-offset-ms", type=float, metavar="MS",
@@ -715,13 +720,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# what a path the user gave can do wrong: their mistake, not a bug
+_PATH_ERRORS = (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError,
+                PermissionError)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run a command. A user's mistake (``FgposerError``, a path that is missing, taken or
+    not writable) is one line on stderr and exit code 2; Ctrl-C is one line and 130 (outputs
+    are written whole at the end, so nothing half-written is left); anything else is a bug:
+    its traceback, and a line asking for a report, exit code 1."""
+    from fgposer.errors import FgposerError
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileExistsError, FileNotFoundError) as err:  # bad input, one line
+    except (FgposerError, *_PATH_ERRORS) as err:
         print(f"fgposer {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"fgposer {args.command}: interrupted; no output was written", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # stdout closed early (piped to head): not an error
+        # what Python's docs advise: point stdout at devnull so the exit flush is quiet
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception:
+        import traceback
+
+        traceback.print_exc()
+        print(f"fgposer {args.command}: this is a bug in fgposer, not a mistake in what you "
+              f"gave it; please report it with the command and the traceback above",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -7,15 +7,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 from fgposer.estimator.methods import load_method
-from fgposer.estimator.results import write_estimate
-from fgposer.estimator.run import Estimator
 from fgposer.imu import load_sensor_layout
-from fgposer.io.atomic import staged_directory
+from fgposer.pipeline import estimate_methods, write_comparison
 from fgposer.sim.cameras import cameras_for_motion
 from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import save_simulation, simulate
 from fgposer.sim.walk import WalkParams, make_walk
-from fgposer.viz import write_timeline
 
 DEMO_METHODS = ("imu-only", "full", "fixed-lag")
 
@@ -30,16 +27,11 @@ def run_demo(out: str | Path, duration_s: float = 60.0, seed: int = 0,
     motion = make_walk(WalkParams(duration_s=duration_s, path="circle"))
     sim = simulate(motion, load_sensor_layout("totalcapture13"), cameras_for_motion(motion, 1),
                    load_noise_profile("realistic"), seed=seed)
-    results, estimates = [], []
-    calibration = None
-    for name in methods:
-        estimator = Estimator(sim.recording, load_method(name), motion.skeleton, calibration)
-        calibration = estimator.calibration  # calibrate once, use it for every method
-        est = estimator.run(progress(name) if progress else None)
-        estimates.append(est)
+    estimates, _ = estimate_methods(
+        sim.recording, [load_method(name) for name in methods], motion.skeleton,
+        progress=progress)
     # written whole at the end: a rerun replaces the last demo, an interrupted one leaves it
-    with staged_directory(out, "timeline.rrd", "an fgposer demo output") as stage:
-        save_simulation(sim, stage / "recording")
-        results = [write_estimate(est, sim.recording, stage / est.method) for est in estimates]
-        write_timeline(stage / "timeline.rrd", sim.recording, estimates)
+    results = write_comparison(out, sim.recording, estimates,
+                               extras=lambda stage: save_simulation(sim, stage / "recording"),
+                               what="an fgposer demo output")
     return results

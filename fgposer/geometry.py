@@ -1,4 +1,5 @@
-"""Rotation helpers on SO(3): exp/log, Jacobians, quaternions, Euler angles, validators.
+"""Rotation helpers on SO(3): exp/log, Jacobians, quaternions, Euler angles, angles between
+rotations, SLERP, validators.
 
 Conventions (docs/design.md §2): rotation matrices map child-frame vectors into the parent frame
 (``R_a_b @ v_b = v_a``); quaternions are stored (w, x, y, z) and named ``quat_wxyz``; a tangent
@@ -6,11 +7,19 @@ vector ``omega`` (rad) perturbs a rotation on the right, ``R · Exp(omega)``, as
 
 Every function is vectorised over leading axes: ``omega`` of shape (..., 3) gives rotations of
 shape (..., 3, 3).
+
+Everything here is our own: it is faster than ``scipy.spatial.transform`` (log, matrix ->
+quaternion, Euler angles of a whole BVH clip, angles between and SLERP of rotation pairs), or
+scipy has no such thing (the Jacobians, validators, yaw, SO(3) projection), or, for
+:func:`exp_so3` and :func:`quat_wxyz_to_matrix` (where scipy is faster), switching would move
+every estimate in its last bits. tests/test_geometry.py checks all of it against scipy.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from fgposer.errors import FgposerError
 
 # Below this angle (rad) the closed forms lose precision and their Taylor series are used.
 _SMALL_ANGLE = 1e-6
@@ -27,7 +36,7 @@ def check_finite(array: np.ndarray, name: str) -> np.ndarray:
     bad = ~np.isfinite(array)
     if bad.any():
         first = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(
+        raise FgposerError(
             f"{name}: expected finite numbers, found {array[first]} at index {first} "
             f"({int(bad.sum())} non-finite values in all)"
         )
@@ -45,7 +54,7 @@ def check_shape(array: np.ndarray, shape: tuple[int | None, ...], name: str) -> 
     )
     if not ok:
         expected = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name}: expected shape {expected}, got {array.shape}")
+        raise FgposerError(f"{name}: expected shape {expected}, got {array.shape}")
     return array
 
 
@@ -57,17 +66,17 @@ def check_quat_wxyz(quat_wxyz: np.ndarray, name: str = "quat_wxyz") -> np.ndarra
     """
     quat_wxyz = np.asarray(quat_wxyz, dtype=float)
     if quat_wxyz.ndim == 0 or quat_wxyz.shape[-1] != 4:
-        raise ValueError(f"{name}: expected shape (..., 4) quaternions (w, x, y, z), "
+        raise FgposerError(f"{name}: expected shape (..., 4) quaternions (w, x, y, z), "
                          f"got {quat_wxyz.shape}")
     check_finite(quat_wxyz, name)
     norm = np.linalg.norm(quat_wxyz, axis=-1)
     if (norm < 1e-12).any():
         first = tuple(int(i) for i in np.argwhere(norm < 1e-12)[0])
-        raise ValueError(f"{name}: zero quaternion at index {first}")
+        raise FgposerError(f"{name}: zero quaternion at index {first}")
     off = np.abs(norm - 1.0) > QUAT_NORM_TOLERANCE
     if off.any():
         first = tuple(int(i) for i in np.argwhere(off)[0])
-        raise ValueError(
+        raise FgposerError(
             f"{name}: expected unit quaternions, norm is {norm[first]:.6f} at index {first}"
         )
     return quat_wxyz
@@ -77,14 +86,14 @@ def check_rotation_matrix(R: np.ndarray, name: str = "R", tol: float = 1e-6) -> 
     """Validate rotation matrices of shape (..., 3, 3): finite, orthonormal, det +1."""
     R = np.asarray(R, dtype=float)
     if R.ndim < 2 or R.shape[-2:] != (3, 3):
-        raise ValueError(f"{name}: expected shape (..., 3, 3) rotation matrices, got {R.shape}")
+        raise FgposerError(f"{name}: expected shape (..., 3, 3) rotation matrices, got {R.shape}")
     check_finite(R, name)
     err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
     det = np.linalg.det(R)
     bad = (err > tol) | (det < 0)
     if bad.any():
         first = tuple(int(i) for i in np.argwhere(np.atleast_1d(bad))[0])
-        raise ValueError(
+        raise FgposerError(
             f"{name}: expected a rotation matrix (orthonormal, det +1) at index {first}, "
             f"got |R^T R - I| = {np.atleast_1d(err)[first]:.2e}, "
             f"det = {np.atleast_1d(det)[first]:.4f}"
@@ -301,9 +310,9 @@ def euler_to_matrix(angles: np.ndarray, order: str = "XYZ") -> np.ndarray:
     angles = np.asarray(angles, dtype=float)
     order = order.upper()
     if len(order) != 3 or any(ch not in "XYZ" for ch in order):
-        raise ValueError(f"euler order: expected three of X, Y, Z such as 'XYZ', got {order!r}")
+        raise FgposerError(f"euler order: expected three of X, Y, Z such as 'XYZ', got {order!r}")
     if angles.shape[-1:] != (3,):
-        raise ValueError(f"euler angles: expected shape (..., 3), got {angles.shape}")
+        raise FgposerError(f"euler angles: expected shape (..., 3), got {angles.shape}")
     R = _axis_rotation("XYZ".index(order[0]), angles[..., 0])
     for k in (1, 2):
         R = R @ _axis_rotation("XYZ".index(order[k]), angles[..., k])
@@ -319,7 +328,7 @@ def matrix_to_euler(R: np.ndarray, order: str = "XYZ") -> np.ndarray:
     R = np.asarray(R, dtype=float)
     order = order.upper()
     if sorted(order) != ["X", "Y", "Z"]:
-        raise ValueError(f"euler order: expected a permutation of 'XYZ', got {order!r}")
+        raise FgposerError(f"euler order: expected a permutation of 'XYZ', got {order!r}")
     i, j, k = ("XYZ".index(ch) for ch in order)
     # For R = R_i(a) R_j(b) R_k(c) with (i, j, k) cyclic, R[i, k] = sign * sin(b).
     sign = 1.0 if (j - i) % 3 == 1 else -1.0
@@ -374,6 +383,47 @@ def chordal_mean(R: np.ndarray, axis: int = 0) -> np.ndarray:
 
 
 def angle_between(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Angles (...,) rad of A^T B for rotations (..., 3, 3)."""
-    cos = 0.5 * (np.einsum("...ij,...ij->...", A, B) - 1.0)
-    return np.arccos(np.clip(cos, -1.0, 1.0))
+    """Geodesic angles (...,) rad, in [0, pi], between rotations A and B (..., 3, 3): the
+    angle of A^T B, i.e. |Log(A^T B)|.
+
+    atan2(|sin|, cos), with cos from the trace of A^T B and |sin| from its antisymmetric
+    part, is accurate to ~1e-16 rad everywhere; arccos of the trace alone is not near 0 and
+    180 deg (1e-8 rad for two equal rotations, as cos is flat there).
+    """
+    R = np.swapaxes(np.asarray(A, dtype=float), -1, -2) @ np.asarray(B, dtype=float)
+    cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    sin = np.linalg.norm(vee(R), axis=-1)
+    return np.arctan2(sin, cos)
+
+
+# --------------------------------------------------------------------------- interpolation
+
+
+def slerp_wxyz(q0_wxyz: np.ndarray, q1_wxyz: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Shortest-arc SLERP between unit quaternions (..., 4) (w, x, y, z) at fractions u (...)
+    (0 gives q0, 1 gives q1 or -q1, the same rotation); the result is renormalised.
+
+    Below 1e-6 rad between q0 and q1 the weights are linear (their limit), without 0 / 0.
+    """
+    q0 = np.asarray(q0_wxyz, dtype=float)
+    q1 = np.asarray(q1_wxyz, dtype=float)
+    dot = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(dot[..., None] < 0.0, -q1, q1)  # q and -q are the same rotation
+    dot = np.clip(np.abs(dot), -1.0, 1.0)
+    theta = np.arccos(dot)
+    u = np.broadcast_to(np.asarray(u, dtype=float), theta.shape)
+    small = theta < 1e-6
+    sin_t = np.sin(np.where(small, 1.0, theta))
+    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / sin_t)
+    w1 = np.where(small, u, np.sin(u * theta) / sin_t)
+    q = w0[..., None] * q0 + w1[..., None] * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def slerp_so3(R0: np.ndarray, R1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Geodesic interpolation R0 · Exp(u · Log(R0^T R1)) between rotation matrices R0 and R1
+    (..., 3, 3) at fractions u (...): the matrix form of :func:`slerp_wxyz` (R0 at u = 0, R1
+    at u = 1; the shorter way round, either way at exactly 180 deg)."""
+    R0 = np.asarray(R0, dtype=float)
+    step = log_so3(np.swapaxes(R0, -1, -2) @ np.asarray(R1, dtype=float))
+    return R0 @ exp_so3(np.asarray(u, dtype=float)[..., None] * step)

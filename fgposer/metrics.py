@@ -21,6 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgposer.body import Skeleton, forward_kinematics
+from fgposer.body.kinematics import lowest_point
+from fgposer.errors import FgposerError
+from fgposer.geometry import angle_between
 
 # The paper's protocol scores 16 joints (TotalCapture): trunk, head, arms and legs, no toes,
 # clavicles or lower spine.
@@ -52,16 +55,16 @@ def _check_frames(array, tail: tuple[int | None, ...], name: str,
         want is not None and want != got for want, got in zip(tail, array.shape[1:], strict=True)
     ):
         expected = ", ".join(["F"] + ["N" if t is None else str(t) for t in tail])
-        raise ValueError(f"{name}: expected shape ({expected}), got {array.shape}")
+        raise FgposerError(f"{name}: expected shape ({expected}), got {array.shape}")
     bad = ~np.isfinite(array.reshape(len(array), -1)).all(axis=1)
     if valid is not None:
         if len(valid) != len(array):
-            raise ValueError(f"{name}: expected {len(valid)} frames (as valid), got "
+            raise FgposerError(f"{name}: expected {len(valid)} frames (as valid), got "
                              f"{len(array)}")
         bad &= valid
     if bad.any():
         frame = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name}: non-finite value at frame {frame} "
+        raise FgposerError(f"{name}: non-finite value at frame {frame} "
                          f"({int(bad.sum())} such frames in all)")
     return array
 
@@ -71,10 +74,10 @@ def _check_pair(est, true, tail: tuple[int | None, ...], name: str,
     est = _check_frames(est, tail, f"{name}_est", valid)
     true = _check_frames(true, tail, f"{name}_true", valid)
     if est.shape != true.shape:
-        raise ValueError(f"{name}_est and {name}_true: shapes differ, {est.shape} vs "
+        raise FgposerError(f"{name}_est and {name}_true: shapes differ, {est.shape} vs "
                          f"{true.shape}")
     if len(est) == 0:
-        raise ValueError(f"{name}_est: no frames to score")
+        raise FgposerError(f"{name}_est: no frames to score")
     return est, true
 
 
@@ -83,14 +86,14 @@ def _check_valid(valid, n_frames: int, name: str = "valid") -> np.ndarray:
         return np.ones(n_frames, dtype=bool)
     valid = np.asarray(valid)
     if valid.dtype != bool or valid.shape != (n_frames,):
-        raise ValueError(f"{name}: expected a bool array of shape ({n_frames},), got "
+        raise FgposerError(f"{name}: expected a bool array of shape ({n_frames},), got "
                          f"{valid.dtype} {valid.shape}")
     return valid
 
 
 def _check_rate(rate_hz: float) -> float:
     if not np.isfinite(rate_hz) or rate_hz <= 0:
-        raise ValueError(f"rate_hz: expected a positive frame rate, got {rate_hz}")
+        raise FgposerError(f"rate_hz: expected a positive frame rate, got {rate_hz}")
     return float(rate_hz)
 
 
@@ -114,7 +117,7 @@ def per_joint_mpjpe_cm(p_est: np.ndarray, p_true: np.ndarray,
     ``p_est``/``p_true`` (F, J, 3) m, world."""
     errors = joint_errors_m(p_est, p_true)
     if len(names) != errors.shape[1]:
-        raise ValueError(f"names: expected {errors.shape[1]} joint names, got {len(names)}")
+        raise FgposerError(f"names: expected {errors.shape[1]} joint names, got {len(names)}")
     return {name: float(CM_PER_M * e) for name, e in zip(names, errors.mean(axis=0), strict=True)}
 
 
@@ -133,7 +136,7 @@ def root_aligned_mpjpe_cm(p_est: np.ndarray, p_true: np.ndarray, root: int = 0) 
     """
     p_est, p_true = _check_pair(p_est, p_true, (None, 3), "p")
     if not 0 <= root < p_est.shape[1]:
-        raise ValueError(f"root: expected a joint index in [0, {p_est.shape[1]}), got {root}")
+        raise FgposerError(f"root: expected a joint index in [0, {p_est.shape[1]}), got {root}")
     rel_est = p_est - p_est[:, root:root + 1]
     rel_true = p_true - p_true[:, root:root + 1]
     return float(CM_PER_M * np.linalg.norm(rel_est - rel_true, axis=-1).mean())
@@ -151,12 +154,7 @@ def orientation_errors_deg(R_est: np.ndarray, R_true: np.ndarray) -> np.ndarray:
     """Geodesic angle (F, N) deg between estimated and true bone orientations (F, N, 3, 3)
     (R_world_bone): the angle of the rotation R_est^T R_true, in [0, 180]."""
     R_est, R_true = _check_pair(R_est, R_true, (None, 3, 3), "R")
-    R_rel = np.swapaxes(R_est, -1, -2) @ R_true
-    cos = 0.5 * (np.trace(R_rel, axis1=-2, axis2=-1) - 1.0)
-    # |sin| from the skew part keeps the angle accurate near 0 and 180 deg, where arccos is not
-    skew = R_rel - np.swapaxes(R_rel, -1, -2)
-    sin = 0.5 * np.linalg.norm(skew[..., [2, 0, 1], [1, 2, 0]], axis=-1)
-    return np.degrees(np.arctan2(sin, cos))
+    return np.degrees(angle_between(R_est, R_true))  # accurate near 0 and 180 deg too
 
 
 def orientation_error_deg(R_est: np.ndarray, R_true: np.ndarray) -> float:
@@ -181,7 +179,7 @@ def jitter_m_s3(p: np.ndarray, rate_hz: float, valid: np.ndarray | None = None) 
     p = _check_frames(p, (None, 3), "p", valid)
     windows = valid[3:] & valid[2:-1] & valid[1:-2] & valid[:-3]
     if not windows.any():
-        raise ValueError("jitter_m_s3: expected at least 4 consecutive valid frames")
+        raise FgposerError("jitter_m_s3: expected at least 4 consecutive valid frames")
     d3 = p[3:] - 3.0 * p[2:-1] + 3.0 * p[1:-2] - p[:-3]
     return float(np.linalg.norm(d3[windows], axis=-1).mean() * rate_hz**3)
 
@@ -193,7 +191,7 @@ def lowest_sole_point(sole_points_world: np.ndarray) -> np.ndarray:
     """Index (F,) of the lowest of a foot's sole points (F, S, 3) m, world (S = 3: heel,
     ball, toe, as ``Skeleton.sole_points``): the point a foot in contact stands on."""
     sole = _check_frames(sole_points_world, (None, 3), "sole_points_world")
-    return np.argmin(sole[..., 2], axis=1)
+    return lowest_point(sole)[0]
 
 
 def contacts_from_truth(
@@ -213,11 +211,11 @@ def contacts_from_truth(
     rate_hz = _check_rate(rate_hz)
     sole = _check_frames(sole_points_world, (None, 3), "sole_points_world")
     if len(sole) < 2:
-        raise ValueError("contacts_from_truth: expected at least 2 frames to measure speed")
-    frames = np.arange(len(sole))
-    lowest = np.argmin(sole[..., 2], axis=1)
-    speed = np.linalg.norm(np.gradient(sole, axis=0)[frames, lowest], axis=-1) * rate_hz
-    return (sole[frames, lowest, 2] - floor_z_m <= height_m) & (speed <= speed_m_s)
+        raise FgposerError("contacts_from_truth: expected at least 2 frames to measure speed")
+    lowest, low = lowest_point(sole)
+    speed = np.linalg.norm(np.gradient(sole, axis=0)[np.arange(len(sole)), lowest],
+                           axis=-1) * rate_hz
+    return (low[:, 2] - floor_z_m <= height_m) & (speed <= speed_m_s)
 
 
 def _slide_steps(sole_est, contact, point, valid) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +231,7 @@ def _slide_steps(sole_est, contact, point, valid) -> tuple[np.ndarray, np.ndarra
     else:
         point = np.asarray(point)
         if point.shape != (n_frames,) or not np.issubdtype(point.dtype, np.integer):
-            raise ValueError(f"point: expected an int array of shape ({n_frames},), got "
+            raise FgposerError(f"point: expected an int array of shape ({n_frames},), got "
                              f"{point.dtype} {point.shape}")
         # the same bone-fixed point in both frames: the one in contact at frame f
         f = np.arange(1, n_frames)
@@ -364,10 +362,10 @@ def evaluate(
     q_true = _check_frames(q_true, (skeleton.n_dof,), "q_true")
     n_frames = len(T_true)
     if len(q_true) != n_frames:
-        raise ValueError(f"q_true: expected {n_frames} frames (as T_true), got {len(q_true)}")
+        raise FgposerError(f"q_true: expected {n_frames} frames (as T_true), got {len(q_true)}")
     valid = _check_valid(valid, n_frames)
     if not valid.any():
-        raise ValueError("valid: no frame to score")
+        raise FgposerError("valid: no frame to score")
     T_est = _check_frames(T_est, (4, 4), "T_est", valid)
     q_est = _check_frames(q_est, (skeleton.n_dof,), "q_est", valid)
     # excluded frames take the truth's values so that forward kinematics stays finite; no
@@ -380,7 +378,7 @@ def evaluate(
     joints = eval_joint_indices(skeleton)
     bones = np.array([skeleton.joint_index(s) for s in imu_segments], dtype=int)
     if len(bones) == 0:
-        raise ValueError("imu_segments: expected at least one bone")
+        raise FgposerError("imu_segments: expected at least one bone")
     p_est, p_true = pose_est.p_world_joint[:, joints], pose_true.p_world_joint[:, joints]
     R_est, R_true = pose_est.R_world_joint[:, bones], pose_true.R_world_joint[:, bones]
     bone_errors = orientation_errors_deg(R_est[valid], R_true[valid]).mean(axis=0)

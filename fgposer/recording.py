@@ -33,6 +33,7 @@ import tomli_w
 from fgposer.body.keypoints import LAYOUTS
 from fgposer.body.segments import canonical_segment
 from fgposer.camera import Camera
+from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_quat_wxyz, check_rotation_matrix, check_shape
 from fgposer.io.atomic import staged_directory
 
@@ -46,7 +47,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
 MetaValue = str | int | float | bool
 
 
-class RecordingError(ValueError):
+class RecordingError(FgposerError):
     """A recording on disk is missing, malformed or inconsistent.
 
     The message starts with the file (relative to the recording directory), then names the
@@ -55,7 +56,7 @@ class RecordingError(ValueError):
 
 
 # --------------------------------------------------------------------------- validators
-# They raise ValueError("field 'x': ..."); the loader prefixes the file name.
+# They raise FgposerError("field 'x': ..."); the loader prefixes the file name.
 
 
 def _float_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
@@ -63,7 +64,7 @@ def _float_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.nda
     try:
         array = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"field {name!r}: expected an array of numbers ({exc})") from None
+        raise FgposerError(f"field {name!r}: expected an array of numbers ({exc})") from None
     return check_shape(array, shape, f"field {name!r}")
 
 
@@ -75,11 +76,11 @@ def _timestamps(value: Any, name: str = "t_s") -> np.ndarray:
     """Times (N,) in s: at least one, finite, strictly increasing."""
     t_s = _finite_array(value, name, (None,))
     if t_s.size == 0:
-        raise ValueError(f"field {name!r}: expected at least one sample, got none")
+        raise FgposerError(f"field {name!r}: expected at least one sample, got none")
     bad = np.flatnonzero(np.diff(t_s) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
-        raise ValueError(
+        raise FgposerError(
             f"field {name!r}: timestamps must be strictly increasing, "
             f"{name}[{i}] = {float(t_s[i])!r} <= {name}[{i - 1}] = {float(t_s[i - 1])!r}"
         )
@@ -89,54 +90,55 @@ def _timestamps(value: Any, name: str = "t_s") -> np.ndarray:
 def _names(value: Any, name: str) -> tuple[str, ...]:
     """A tuple of unique, non-empty strings."""
     if isinstance(value, str) or not isinstance(value, (list, tuple)):
-        raise ValueError(f"field {name!r}: expected a list of strings, got {value!r}")
+        raise FgposerError(f"field {name!r}: expected a list of strings, got {value!r}")
     names = tuple(value)
     for i, item in enumerate(names):
         if not isinstance(item, str) or not item:
-            raise ValueError(f"field {name!r}: entry {i} must be a non-empty string, got {item!r}")
+            raise FgposerError(
+                f"field {name!r}: entry {i} must be a non-empty string, got {item!r}")
     seen: set[str] = set()
     for item in names:
         if item in seen:
-            raise ValueError(f"field {name!r}: name {item!r} appears more than once")
+            raise FgposerError(f"field {name!r}: name {item!r} appears more than once")
         seen.add(item)
     return names
 
 
 def _text(value: Any, name: str) -> str:
     if not isinstance(value, str) or not value.strip():
-        raise ValueError(f"field {name!r}: expected a non-empty string, got {value!r}")
+        raise FgposerError(f"field {name!r}: expected a non-empty string, got {value!r}")
     return value
 
 
 def _real(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"field {name!r}: expected a number, got {value!r}")
+        raise FgposerError(f"field {name!r}: expected a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
-        raise ValueError(f"field {name!r}: expected a finite number, got {value!r}")
+        raise FgposerError(f"field {name!r}: expected a finite number, got {value!r}")
     return value
 
 
 def _check_meta(meta: Any) -> dict[str, MetaValue]:
     """Flat metadata: non-empty str keys, str / int (64-bit) / finite float / bool values."""
     if not isinstance(meta, dict):
-        raise ValueError(f"expected a dict of str -> str/number, got {type(meta).__name__}")
+        raise FgposerError(f"expected a dict of str -> str/number, got {type(meta).__name__}")
     out: dict[str, MetaValue] = {}
     for key, value in meta.items():
         if not isinstance(key, str) or not key:
-            raise ValueError(f"keys must be non-empty strings, got {key!r}")
+            raise FgposerError(f"keys must be non-empty strings, got {key!r}")
         if isinstance(value, np.generic):
             value = value.item()
         if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"field {key!r}: expected a finite number, got {value!r}")
+            raise FgposerError(f"field {key!r}: expected a finite number, got {value!r}")
         if (
             isinstance(value, int)
             and not isinstance(value, bool)
             and not (-(2**63) <= value < 2**63)
         ):
-            raise ValueError(f"field {key!r}: integer {value} does not fit in 64 bits")
+            raise FgposerError(f"field {key!r}: integer {value} does not fit in 64 bits")
         if not isinstance(value, (str, int, float)):
-            raise ValueError(
+            raise FgposerError(
                 f"field {key!r}: expected a str, int, float or bool, got {type(value).__name__}"
             )
         out[key] = value
@@ -181,14 +183,14 @@ class ImuStream:
         try:
             segment = canonical_segment(_text(self.segment, "segment"))
         except ValueError as exc:
-            raise ValueError(f"field 'segment': {exc}") from None
+            raise FgposerError(f"field 'segment': {exc}") from None
         acc_frame = self.acc_frame or ("none" if self.acc_m_s2 is None else "sensor")
         if acc_frame not in ACC_FRAMES:
-            raise ValueError(
+            raise FgposerError(
                 f"field 'acc_frame': expected one of {list(ACC_FRAMES)}, got {acc_frame!r}"
             )
         if (acc_frame == "none") != (self.acc_m_s2 is None):
-            raise ValueError(
+            raise FgposerError(
                 "field 'acc_m_s2': expected accelerations exactly when acc_frame is not "
                 f"'none', got acc_frame {acc_frame!r} and "
                 f"{'no' if self.acc_m_s2 is None else 'an'} acc_m_s2 array"
@@ -229,20 +231,20 @@ class KeypointTrack:
     def __post_init__(self) -> None:
         layout = _text(self.layout, "layout")
         if layout not in LAYOUTS:
-            raise ValueError(
+            raise FgposerError(
                 f"field 'layout': unknown keypoint layout {layout!r}; expected one of "
                 f"{', '.join(sorted(LAYOUTS))}"
             )
         names = _names(self.names, "names")
         if names != LAYOUTS[layout].names:
-            raise ValueError(
+            raise FgposerError(
                 f"field 'names': expected the {layout} keypoint names in order "
                 f"{list(LAYOUTS[layout].names)}, got {list(names)}"
             )
         t_s = _timestamps(self.t_s)
         uv_px = _float_array(self.uv_px, "uv_px", (t_s.size, None, 2))
         if uv_px.shape[1] != len(names):
-            raise ValueError(
+            raise FgposerError(
                 f"field 'names': expected one name per keypoint column, got {len(names)} names "
                 f"for {uv_px.shape[1]} columns of uv_px"
             )
@@ -250,21 +252,21 @@ class KeypointTrack:
         out = np.argwhere((conf < 0) | (conf > 1))
         if out.size:
             f, k = (int(i) for i in out[0])
-            raise ValueError(
+            raise FgposerError(
                 f"field 'conf': expected values in [0, 1], conf[{f}, {k}] = "
                 f"{float(conf[f, k])!r} (keypoint {names[k]!r})"
             )
         inf = np.argwhere(np.isinf(uv_px).any(axis=-1))
         if inf.size:
             f, k = (int(i) for i in inf[0])
-            raise ValueError(
+            raise FgposerError(
                 f"field 'uv_px': infinite coordinate at frame {f}, keypoint {k} "
                 f"({names[k]!r}); a missing detection is NaN with conf 0"
             )
         nan = np.argwhere(np.isnan(uv_px).any(axis=-1) & (conf > 0))
         if nan.size:
             f, k = (int(i) for i in nan[0])
-            raise ValueError(
+            raise FgposerError(
                 f"field 'uv_px': NaN at frame {f}, keypoint {k} ({names[k]!r}) where "
                 f"conf = {float(conf[f, k])!r} > 0; a missing detection must have conf 0"
             )
@@ -295,7 +297,7 @@ class GroundTruth:
         T_world_pelvis = _finite_array(self.T_world_pelvis, "T_world_pelvis", (n, 4, 4))
         bottom = np.argwhere((T_world_pelvis[:, 3, :] != [0.0, 0.0, 0.0, 1.0]).any(axis=-1))
         if bottom.size:
-            raise ValueError(
+            raise FgposerError(
                 f"field 'T_world_pelvis': expected last row [0, 0, 0, 1], frame "
                 f"{int(bottom[0, 0])} has {T_world_pelvis[bottom[0, 0], 3].tolist()}"
             )
@@ -304,7 +306,7 @@ class GroundTruth:
         joint_names = _names(self.joint_names, "joint_names")
         positions = _finite_array(self.joint_positions_world, "joint_positions_world", (n, None, 3))
         if positions.shape[1] != len(joint_names):
-            raise ValueError(
+            raise FgposerError(
                 f"field 'joint_names': expected one name per joint, got {len(joint_names)} names "
                 f"for {positions.shape[1]} joints in joint_positions_world"
             )
@@ -329,13 +331,13 @@ class Subject:
         height_m = _real(self.height_m, "height_m")
         lo, hi = HEIGHT_RANGE_M
         if not lo <= height_m <= hi:
-            raise ValueError(
+            raise FgposerError(
                 f"field 'height_m': expected a height in metres within "
                 f"[{lo}, {hi}], got {height_m!r}"
             )
         weight_kg = None if self.weight_kg is None else _real(self.weight_kg, "weight_kg")
         if weight_kg is not None and not 0 < weight_kg <= 500:
-            raise ValueError(
+            raise FgposerError(
                 f"field 'weight_kg': expected a weight in kg within (0, 500], got {weight_kg!r}"
             )
         _freeze(self, height_m=height_m, weight_kg=weight_kg)
@@ -344,18 +346,18 @@ class Subject:
 def _named_dict(value: Any, kind: type, label: str) -> dict[str, Any]:
     """Copy of a dict name -> ``kind``, names usable as TOML keys and file names."""
     if not isinstance(value, dict):
-        raise ValueError(
+        raise FgposerError(
             f"{label}: expected a dict of name -> {kind.__name__}, got {type(value).__name__}"
         )
     lowered: set[str] = set()
     for key, item in value.items():
         if not isinstance(key, str) or not _NAME_RE.match(key):
-            raise ValueError(f"{label}: name {key!r} must be letters, digits, '_' or '-'")
+            raise FgposerError(f"{label}: name {key!r} must be letters, digits, '_' or '-'")
         if key.lower() in lowered:  # the files would collide on case-insensitive disks
-            raise ValueError(f"{label}: name {key!r} differs from another only by case")
+            raise FgposerError(f"{label}: name {key!r} differs from another only by case")
         lowered.add(key.lower())
         if not isinstance(item, kind):
-            raise ValueError(
+            raise FgposerError(
                 f"{label}[{key!r}]: expected a {kind.__name__}, got {type(item).__name__}"
             )
     return dict(value)
@@ -387,32 +389,32 @@ class Recording:
     def __post_init__(self) -> None:
         name = _text(self.name, "name")
         if not isinstance(self.subject, Subject):
-            raise ValueError(f"field 'subject': expected a Subject, got {self.subject!r}")
+            raise FgposerError(f"field 'subject': expected a Subject, got {self.subject!r}")
         imus = _named_dict(self.imus, ImuStream, "imus")
         cameras = _named_dict(self.cameras, Camera, "cameras")
         for key, camera in cameras.items():
             if camera.name != key:
-                raise ValueError(
+                raise FgposerError(
                     f"cameras[{key!r}]: the camera is named {camera.name!r}; "
                     f"the key must be the camera's name"
                 )
         keypoints = _named_dict(self.keypoints, KeypointTrack, "keypoints")
         for key in keypoints:
             if key not in cameras:
-                raise ValueError(
+                raise FgposerError(
                     f"keypoints[{key!r}]: no camera {key!r} in cameras "
                     f"(cameras: {', '.join(cameras) or 'none'})"
                 )
         if self.truth is not None and not isinstance(self.truth, GroundTruth):
-            raise ValueError(
+            raise FgposerError(
                 f"field 'truth': expected a GroundTruth or None, got {type(self.truth).__name__}"
             )
         if not imus and not keypoints:
-            raise ValueError("a recording needs at least one IMU stream or keypoint track")
+            raise FgposerError("a recording needs at least one IMU stream or keypoint track")
         try:
             meta = _check_meta(self.meta)
         except ValueError as exc:
-            raise ValueError(f"meta: {exc}") from None
+            raise FgposerError(f"meta: {exc}") from None
         _freeze(self, name=name, imus=imus, cameras=cameras, keypoints=keypoints, meta=meta)
 
     @property
@@ -597,11 +599,9 @@ def _build(prefix: str, cls: type, **kwargs: Any) -> Any:
         raise RecordingError(f"{prefix}{exc}") from None
 
 
-def load_recording(directory: str | os.PathLike) -> Recording:
-    """Read and validate the recording in ``directory`` (or named by its ``recording.toml``).
-
-    Raises RecordingError naming the file, the field and what was expected.
-    """
+def _read_manifest(directory: str | os.PathLike) -> tuple[Path, Any]:
+    """The recording's directory (``directory``, or the one holding the named
+    ``recording.toml``) and its parsed manifest."""
     root = Path(directory)
     if root.name == MANIFEST_NAME and root.is_file():
         root = root.parent
@@ -617,8 +617,10 @@ def load_recording(directory: str | os.PathLike) -> Recording:
         raise RecordingError(f"{MANIFEST_NAME}: expected UTF-8 text ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise RecordingError(f"{MANIFEST_NAME}: invalid TOML: {exc}") from None
+    return root, doc
 
-    top = _Table(doc, "")
+
+def _check_format_version(top: _Table) -> None:
     version = top.get("format_version", int, f"an integer (format_version = {FORMAT_VERSION})")
     if version != FORMAT_VERSION:
         top.fail(
@@ -626,8 +628,9 @@ def load_recording(directory: str | os.PathLike) -> Recording:
             f"unsupported format version {version}; "
             f"this fgposer reads format_version = {FORMAT_VERSION}",
         )
-    name = top.get("name", str, "the recording's name (a string)")
 
+
+def _read_subject(top: _Table) -> Subject:
     subject_table = _Table(top.get("subject", dict, "a [subject] table"), "[subject] ")
     subject = _build(
         f"{MANIFEST_NAME}: [subject] ",
@@ -636,12 +639,18 @@ def load_recording(directory: str | os.PathLike) -> Recording:
         weight_kg=subject_table.get("weight_kg", (int, float), "the weight in kg", None),
     )
     subject_table.finish()
+    return subject
+
+
+def _read_meta(top: _Table) -> dict[str, MetaValue]:
     meta = top.get("meta", dict, "a [meta] table", default={})
     try:
-        meta = _check_meta(meta)
+        return _check_meta(meta)
     except ValueError as exc:
         raise RecordingError(f"{MANIFEST_NAME}: [meta] {exc}") from None
 
+
+def _read_cameras(top: _Table) -> dict[str, Camera]:
     cameras: dict[str, Camera] = {}
     for cam_name, data in top.subtables("camera", "name").items():
         where = f"{MANIFEST_NAME}: [camera.{cam_name}]"
@@ -658,72 +667,95 @@ def load_recording(directory: str | os.PathLike) -> Recording:
                 f"name), got {camera.name!r}"
             )
         cameras[cam_name] = camera
+    return cameras
 
-    imus: dict[str, ImuStream] = {}
-    for sensor, data in top.subtables("imu", "sensor").items():
-        table = _Table(data, f"[imu.{sensor}] ")
-        segment = table.get("segment", str, "a body segment name")
-        try:
-            canonical_segment(segment)
-        except ValueError as exc:
-            table.fail("segment", str(exc))
-        acc_frame = table.get("acc_frame", str, f"one of {list(ACC_FRAMES)}", "sensor")
-        if acc_frame not in ACC_FRAMES:
-            table.fail("acc_frame", f"expected one of {list(ACC_FRAMES)}, got {acc_frame!r}")
-        fields = ("t_s", "quat_wxyz") + (() if acc_frame == "none" else ("acc_m_s2",))
-        rel, arrays = _read_npz(root, table, fields)
-        arrays.setdefault("acc_m_s2", None)
-        table.finish()
-        imus[sensor] = _build(f"{rel}: ", ImuStream, segment=segment, acc_frame=acc_frame, **arrays)
 
-    keypoints: dict[str, KeypointTrack] = {}
-    for cam_name, data in top.subtables("keypoints", "camera").items():
-        table = _Table(data, f"[keypoints.{cam_name}] ")
-        if cam_name not in cameras:
-            table.fail(
-                None,
-                f"no camera {cam_name!r}; expected a [camera.{cam_name}] table "
-                f"(cameras: {', '.join(cameras) or 'none'})",
-            )
-        layout = table.get("layout", str, "a keypoint layout name such as 'coco17'")
-        try:
-            names = _names(table.get("names", list, "a list of keypoint names"), "names")
-        except ValueError as exc:
-            raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
-        rel, arrays = _read_npz(root, table, ("t_s", "uv_px", "conf"))
-        table.finish()
-        uv = arrays["uv_px"]
-        if uv.ndim == 3 and uv.shape[1] != len(names):
-            table.fail(
-                "names",
-                f"{len(names)} names, but {rel} has {uv.shape[1]} keypoint columns in uv_px",
-            )
-        keypoints[cam_name] = _build(
-            f"{rel}: ", KeypointTrack, layout=layout, names=names, **arrays
+def _read_imu(root: Path, sensor: str, data: Any) -> ImuStream:
+    """The ``[imu.<sensor>]`` table and its npz file."""
+    table = _Table(data, f"[imu.{sensor}] ")
+    segment = table.get("segment", str, "a body segment name")
+    try:
+        canonical_segment(segment)
+    except ValueError as exc:
+        table.fail("segment", str(exc))
+    acc_frame = table.get("acc_frame", str, f"one of {list(ACC_FRAMES)}", "sensor")
+    if acc_frame not in ACC_FRAMES:
+        table.fail("acc_frame", f"expected one of {list(ACC_FRAMES)}, got {acc_frame!r}")
+    fields = ("t_s", "quat_wxyz") + (() if acc_frame == "none" else ("acc_m_s2",))
+    rel, arrays = _read_npz(root, table, fields)
+    arrays.setdefault("acc_m_s2", None)
+    table.finish()
+    return _build(f"{rel}: ", ImuStream, segment=segment, acc_frame=acc_frame, **arrays)
+
+
+def _read_keypoints(root: Path, cam_name: str, data: Any,
+                    cameras: dict[str, Camera]) -> KeypointTrack:
+    """The ``[keypoints.<camera>]`` table and its npz file; the camera must be in ``cameras``."""
+    table = _Table(data, f"[keypoints.{cam_name}] ")
+    if cam_name not in cameras:
+        table.fail(
+            None,
+            f"no camera {cam_name!r}; expected a [camera.{cam_name}] table "
+            f"(cameras: {', '.join(cameras) or 'none'})",
         )
-
-    truth = None
-    if "truth" in top.data:
-        table = _Table(top.get("truth", dict, "a [truth] table"), "[truth] ")
-        try:
-            joint_names = _names(
-                table.get("joint_names", list, "a list of joint names"), "joint_names"
-            )
-        except ValueError as exc:
-            raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
-        rel, arrays = _read_npz(
-            root, table, ("t_s", "T_world_pelvis", "joint_angles", "joint_positions_world")
+    layout = table.get("layout", str, "a keypoint layout name such as 'coco17'")
+    try:
+        names = _names(table.get("names", list, "a list of keypoint names"), "names")
+    except ValueError as exc:
+        raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
+    rel, arrays = _read_npz(root, table, ("t_s", "uv_px", "conf"))
+    table.finish()
+    uv = arrays["uv_px"]
+    if uv.ndim == 3 and uv.shape[1] != len(names):
+        table.fail(
+            "names",
+            f"{len(names)} names, but {rel} has {uv.shape[1]} keypoint columns in uv_px",
         )
-        table.finish()
-        positions = arrays["joint_positions_world"]
-        if positions.ndim == 3 and positions.shape[1] != len(joint_names):
-            table.fail(
-                "joint_names",
-                f"{len(joint_names)} names, but {rel} has "
-                f"{positions.shape[1]} joints in joint_positions_world",
-            )
-        truth = _build(f"{rel}: ", GroundTruth, joint_names=joint_names, **arrays)
+    return _build(f"{rel}: ", KeypointTrack, layout=layout, names=names, **arrays)
 
+
+def _read_truth(root: Path, top: _Table) -> GroundTruth | None:
+    """The optional ``[truth]`` table and its npz file."""
+    if "truth" not in top.data:
+        return None
+    table = _Table(top.get("truth", dict, "a [truth] table"), "[truth] ")
+    try:
+        joint_names = _names(
+            table.get("joint_names", list, "a list of joint names"), "joint_names"
+        )
+    except ValueError as exc:
+        raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
+    rel, arrays = _read_npz(
+        root, table, ("t_s", "T_world_pelvis", "joint_angles", "joint_positions_world")
+    )
+    table.finish()
+    positions = arrays["joint_positions_world"]
+    if positions.ndim == 3 and positions.shape[1] != len(joint_names):
+        table.fail(
+            "joint_names",
+            f"{len(joint_names)} names, but {rel} has "
+            f"{positions.shape[1]} joints in joint_positions_world",
+        )
+    return _build(f"{rel}: ", GroundTruth, joint_names=joint_names, **arrays)
+
+
+def load_recording(directory: str | os.PathLike) -> Recording:
+    """Read and validate the recording in ``directory`` (or named by its ``recording.toml``).
+
+    Raises RecordingError naming the file, the field and what was expected.
+    """
+    root, doc = _read_manifest(directory)
+    top = _Table(doc, "")
+    _check_format_version(top)
+    name = top.get("name", str, "the recording's name (a string)")
+    subject = _read_subject(top)
+    meta = _read_meta(top)
+    cameras = _read_cameras(top)
+    imus = {sensor: _read_imu(root, sensor, data)
+            for sensor, data in top.subtables("imu", "sensor").items()}
+    keypoints = {cam_name: _read_keypoints(root, cam_name, data, cameras)
+                 for cam_name, data in top.subtables("keypoints", "camera").items()}
+    truth = _read_truth(root, top)
     top.finish()
     return _build(
         f"{MANIFEST_NAME}: ",

@@ -11,11 +11,11 @@ import numpy as np
 
 from fgposer.body import LAYOUTS, Skeleton
 from fgposer.camera import Camera
+from fgposer.constants import GRAVITY_WORLD_M_S2
 from fgposer.factors import Q, X
 from fgposer.geometry import exp_so3, quat_wxyz_to_matrix
 from fgposer.imu import load_sensor_layout
 from fgposer.sim.cameras import cameras_for_motion
-from fgposer.sim.imu import G_WORLD_M_S2
 from fgposer.sim.motion import Motion
 from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import simulate
@@ -106,5 +106,5 @@ def clean_frame(t: int = 420) -> Frame:
         imu_segments=np.array([skel.joint_index(imu.segment) for imu in rec.imus.values()]),
         imu_offsets=np.stack([truth.p_bone_sensor[s] for s in rec.imus]),
         R_world_bone_meas=R_ws @ np.swapaxes(R_bs, 1, 2),
-        acc_world=(R_ws @ f[..., None])[..., 0] + G_WORLD_M_S2,
+        acc_world=(R_ws @ f[..., None])[..., 0] + GRAVITY_WORLD_M_S2,
     )

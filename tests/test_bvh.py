@@ -15,7 +15,6 @@ from fgposer.io.bvh import (
     detect_unit,
     lead_in_frames,
     read_bvh,
-    slerp_wxyz,
 )
 
 FIXTURE = Path(__file__).parent / "data" / "bvh" / "tiny_three_joint.bvh"
@@ -188,13 +187,6 @@ def test_slerp_midpoint_is_the_geodesic_midpoint():
     geodesic_mid = R0 @ exp_so3(0.5 * log_so3(np.swapaxes(R0, -1, -2) @ R1))
     np.testing.assert_allclose(mid.R_parent_joint[1], geodesic_mid, atol=1e-10)
     np.testing.assert_allclose(mid.root_position_m[1], m.root_position_m.mean(axis=0))
-
-
-def test_slerp_takes_the_shortest_arc():
-    q0 = np.array([1.0, 0, 0, 0])
-    q1 = -np.array([np.cos(0.2), np.sin(0.2), 0, 0])  # 0.4 rad about x, stored with w < 0
-    np.testing.assert_allclose(slerp_wxyz(q0, q1, 0.5),
-                               [np.cos(0.1), np.sin(0.1), 0, 0], atol=1e-12)
 
 
 def test_resample_to_the_same_rate_reproduces_the_motion():

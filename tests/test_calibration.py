@@ -10,17 +10,19 @@ from fgposer.body import LAYOUTS, forward_kinematics
 from fgposer.estimator.calibration import (
     calibrate,
     calibrate_mountings,
-    chordal_mean,
     detect_tpose_hold,
-    estimate_clock_offset,
-    find_stamp,
     initial_root_pose,
+)
+from fgposer.estimator.sync import estimate_clock_offset, find_stamp, stamp_correlation
+from fgposer.geometry import (
+    chordal_mean,
+    exp_so3,
+    log_so3,
     project_to_so3,
+    quat_wxyz_to_matrix,
     rotation_z,
-    stamp_correlation,
     yaw_of,
 )
-from fgposer.geometry import exp_so3, log_so3, quat_wxyz_to_matrix
 from fgposer.imu import load_sensor_layout
 from fgposer.recording import ImuStream, KeypointTrack, Recording
 from fgposer.sim.cameras import cameras_for_motion

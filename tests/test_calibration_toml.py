@@ -16,7 +16,8 @@ from fgposer.io.calibration_toml import (
     read_calibration_toml,
     read_cameras,
 )
-from fgposer.sim.cameras import ring_cameras, save_camera_rig
+from fgposer.io.camera_rig import save_camera_rig
+from fgposer.sim.cameras import ring_cameras
 
 POSE2SIM_CALIB = SHARED_DATA / "pose2sim/S00_Demo_Session/S00_Calibration/Calib_qualisys.toml"
 SPORTS2D_CALIB = SHARED_DATA / "sports2d/Calib_demo.toml"
@@ -177,7 +178,7 @@ def test_read_cameras_reads_an_fgposer_rig(tmp_path):
                                r"\['foo'\]"),
         ("title = 'none'\n", "expected a camera calibration"),
         ("[camera.left]\nname = 'left'\nwidth_px = 640\n",
-         r"x\.toml \[camera\.left\]: missing camera key 'height_px'"),
+         r"x\.toml: \[camera\.left\]: missing camera key 'height_px'"),
         (CAMERA.replace("distortions = [ 0.1, -0.01, 0.001, 0.002]", ""),
          r"x\.toml \[cam_a\]: missing key 'distortions'"),
     ],

@@ -24,7 +24,7 @@ from fgposer.camera_calibration import (
     save_intrinsics,
 )
 from fgposer.geometry import euler_to_matrix, log_so3
-from fgposer.sim.cameras import load_camera_rig, save_camera_rig
+from fgposer.io.camera_rig import load_camera_rig, save_camera_rig
 
 WIDTH_PX, HEIGHT_PX = 1280, 720
 K_TRUE = np.array([[900.0, 0.0, 652.0], [0.0, 905.0, 355.0], [0.0, 0.0, 1.0]])

@@ -112,3 +112,34 @@ def test_run_writes_a_timeline_unless_asked_not_to(tmp_path):
     assert "fixed-lag" in both.stdout and (tmp_path / "c" / "timeline.rrd").is_file()
     missing = run("view", str(tmp_path / "b"))
     assert missing.returncode == 2 and "no timeline here" in missing.stderr
+
+
+def test_user_mistakes_bugs_and_interrupts_are_told_apart(monkeypatch, capsys):
+    """FgposerError: one line, exit 2; any other exception is a bug: its traceback and a
+    request for a report, exit 1; Ctrl-C: one line, exit 130; a closed pipe: quiet."""
+    from fgposer import cli
+    from fgposer.errors import FgposerError
+
+    def failing(exc):
+        def command(args):
+            raise exc
+        return command
+
+    cases = [(FgposerError("rec/recording.toml: field 'x': expected y"), 2, "error: rec/"),
+             (FileNotFoundError("nowhere.toml"), 2, "error: nowhere.toml"),
+             (ZeroDivisionError("a bug"), 1, "this is a bug in fgposer"),
+             (KeyboardInterrupt(), 130, "interrupted")]
+    for exc, code, needle in cases:
+        monkeypatch.setattr(cli, "_cmd_info", failing(exc))
+        assert cli.main(["info"]) == code
+        err = capsys.readouterr().err
+        assert needle in err, err
+        assert ("Traceback" in err) == (code == 1), err
+        if code in (2, 130):
+            assert len(err.strip().splitlines()) == 1
+
+
+def test_info_piped_to_head_is_not_an_error():
+    done = subprocess.run(f"{sys.executable} -m fgposer info | head -1", shell=True,
+                          capture_output=True, text=True, timeout=120)
+    assert done.stdout.startswith("fgposer ") and "Traceback" not in done.stderr

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from fgposer.estimator.backends import FrameSolution
 from fgposer.estimator.methods import METHODS, load_method
 from fgposer.estimator.problem import NO_KEYPOINTS, RESTARTED, SENSOR_MISSING
 from fgposer.estimator.results import METRIC_KEYS, metrics, write_estimate
@@ -129,18 +130,19 @@ def test_divergence_guard_restarts_from_the_last_good_frame(sim, walk, calibrati
                                                             monkeypatch):
     import fgposer.estimator.run as run_module
 
-    original = run_module.PerFrame.solve
+    original = run_module.PerFrame.step
     calls = {"n": 0}
 
     def sometimes_wild(self, f, factors, T_init, q_init):
-        T, q, values = original(self, f, factors, T_init, q_init)
+        solution = original(self, f, factors, T_init, q_init)
         calls["n"] += 1
         if f == 150:
-            T = T.copy()
+            T = solution.T.copy()
             T[:3, 3] += [3.0, 0.0, 0.0]  # a solver gone wrong
-        return T, q, values
+            return FrameSolution(T, solution.q, solution.values)
+        return solution
 
-    monkeypatch.setattr(run_module.PerFrame, "solve", sometimes_wild)
+    monkeypatch.setattr(run_module.PerFrame, "step", sometimes_wild)
     est = Estimator(sim.recording, load_method("full"), walk.skeleton, calibration).run()
     assert est.flags[150] & RESTARTED
     assert np.linalg.norm(est.T_online[150, :3, 3] - est.T_online[149, :3, 3]) < 0.1

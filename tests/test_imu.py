@@ -21,13 +21,16 @@ def test_sparse_layout():
 def test_bad_layout_files(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text('[[sensor]]\nname = "a"\nsegment = "l_fot"\n')
-    with pytest.raises(ValueError, match=r"mine.toml: \[\[sensor\]\] 'a': unknown body segment"):
+    with pytest.raises(ValueError,
+                       match=r"mine.toml: \[\[sensor\]\] 'a' segment: unknown body segment"):
         load_sensor_layout(path)
     path.write_text('[[sensor]]\nname = "a"\n')
-    with pytest.raises(ValueError, match="expected keys 'name' and 'segment'"):
+    with pytest.raises(ValueError, match=r"mine.toml: \[\[sensor\]\] number 1: missing key "
+                                         r"'segment'"):
         load_sensor_layout(path)
     path.write_text("[[sensor]\n")
     with pytest.raises(ValueError, match="mine.toml: invalid TOML"):
         load_sensor_layout(path)
-    with pytest.raises(FileNotFoundError, match="no shipped config 'sensors/none.toml'"):
+    with pytest.raises(ValueError, match="unknown sensor layout 'none'; expected one of "
+                                         "sparse6, totalcapture13 or a sensor layout TOML file"):
         load_sensor_layout("none")

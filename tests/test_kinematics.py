@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
+from fgposer.body.kinematics import lowest_point
 from fgposer.geometry import exp_so3, log_so3
 
 STEP = 1e-6
@@ -190,3 +191,25 @@ def test_every_layout_attaches_to_the_body(skel):
                 assert pts[i, 1] > 0, (name, kp)
             elif lm.startswith("r_"):
                 assert pts[i, 1] < 0, (name, kp)
+
+
+def test_lowest_sole_point_over_frames_and_single_poses(skel):
+    rng = np.random.default_rng(21)
+    states = [random_state(skel, rng) for _ in range(6)]
+    T = np.stack([s[0] for s in states])
+    q = np.stack([s[1] for s in states])
+    batch = forward_kinematics(skel, T, q)
+    for side in ("l", "r"):
+        soles = batch.points_world(*skel.sole_points(side))  # (6, 3, 3)
+        k, low = batch.lowest_sole_point(side)
+        np.testing.assert_array_equal(k, np.argmin(soles[..., 2], axis=-1))
+        np.testing.assert_array_equal(low, soles[np.arange(6), k])
+        assert (low[:, None, 2] <= soles[..., 2]).all()
+        for f in range(6):
+            pose = forward_kinematics(skel, T[f], q[f])
+            assert pose.lowest_sole_z[side] == pytest.approx(low[f, 2], abs=1e-12)
+    assert batch.lowest_sole_z["l"] == pytest.approx(
+        batch.points_world(*skel.sole_points("l"))[..., 2].min(), abs=0.0)
+    # ties: the first of equally low points
+    k, low = lowest_point(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]))
+    assert int(k) == 1 and low.tolist() == [1.0, 0.0, 0.0]

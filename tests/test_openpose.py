@@ -14,11 +14,11 @@ from fgposer.io.openpose import (
     OpenPoseError,
     follow_subject,
     read_openpose,
-    read_trc,
     video_beside,
     video_fps,
     write_openpose_json,
 )
+from fgposer.io.trc import read_trc
 from fgposer.recording import KeypointTrack
 
 POSE2SIM = SHARED_DATA / "pose2sim/S00_Demo_Session"

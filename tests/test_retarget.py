@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fgposer.io.bvh import read_bvh
-from fgposer.sim.motion import prepend_tpose
+from fgposer.sim.protocol import prepend_tpose
 from fgposer.sim.retarget import joint_mapping, load_mapping, retarget
 
 CLIPS = ["walk_normal_cmu05_01", "walk_start_stop_cmu131_01", "forward_jumps_turn_around_cmu01_01",

@@ -8,16 +8,15 @@ import pytest
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.config import config_path
 from fgposer.geometry import rotation_z
+from fgposer.io.camera_rig import load_camera_rig, save_camera_rig
 from fgposer.sim.cameras import (
     RING_FIRST_AZIMUTH_DEG,
     RING_HEIGHT_M,
     RING_LOOK_AT_HEIGHT_M,
     RING_RADIUS_M,
     cameras_for_motion,
-    load_camera_rig,
     motion_heading_deg,
     ring_cameras,
-    save_camera_rig,
 )
 from fgposer.sim.motion import Motion
 
@@ -195,14 +194,18 @@ def test_load_rig_takes_the_name_from_the_table_and_accepts_rvec(tmp_path):
 @pytest.mark.parametrize(
     "text, match",
     [
-        (GOOD.replace("width_px = 640\n", ""), r"rig.toml \[camera.left\]: missing camera key "
+        (GOOD.replace("width_px = 640\n", ""), r"rig.toml: \[camera.left\]: missing camera key "
                                                r"'width_px'"),
         (GOOD.replace("dist = [0.0, 0.0, 0.0, 0.0, 0.0]", "dist = [0.0]"),
-         r"rig.toml \[camera.left\]: camera key 'dist': expected shape \(5,\)"),
+         r"rig.toml: \[camera.left\] dist: expected a list of 5 numbers, got \[0.0\]"),
+        (GOOD.replace("width_px = 640", "width_px = 640.0"),
+         r"rig.toml: \[camera.left\] width_px: expected an integer, got 640.0"),
         (GOOD.replace("[camera.left]\n", "[camera.left]\nname = 'right'\n"),
-         r"rig.toml \[camera.left\]: name 'right' differs"),
+         r"rig.toml: \[camera.left\] name: expected the table's name 'left', got 'right'"),
         ("name = 'empty'\n", r"rig.toml: expected at least one \[camera.<name>\] table"),
-        (GOOD + "\n[cameras.extra]\n", r"rig.toml: unknown key\(s\) \['cameras'\]"),
+        (GOOD + "\n[cameras.extra]\n", r"rig.toml: unknown key 'cameras' \(did you mean "
+                                        r"'camera'\?\); expected 'name', 'description', 'camera'"),
+        (GOOD + "focal = 500.0\n", r"rig.toml: \[camera.left\]: unknown key 'focal'"),
         ("[camera.left\n", r"rig.toml: invalid TOML"),
     ],
 )

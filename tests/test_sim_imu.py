@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from fgposer.body import Skeleton
+from fgposer.constants import GRAVITY_M_S2
 from fgposer.geometry import exp_so3, log_so3, quat_wxyz_to_matrix, rotation_z
-from fgposer.imu import load_sensor_layout
+from fgposer.imu import load_sensor_layout, nominal_sensor_position, sensor_position
 from fgposer.recording import ImuStream
 from fgposer.sim.imu import (
-    GRAVITY_M_S2,
     ImuSimTruth,
     random_rotation,
     sensor_placement,
@@ -297,3 +297,22 @@ def test_reference_sensor_is_strapped_along_its_bone(skel, realistic):
         angles.append(np.linalg.norm(log_so3(truth.R_bone_sensor["pelvis"])))
     jitter = np.deg2rad(realistic.reference_mounting_jitter_deg)
     assert np.sqrt(np.mean(np.square(angles)) / 3) == pytest.approx(jitter, rel=0.3)
+
+
+def test_random_placement_is_drawn_around_the_nominal_one(skel):
+    """The simulator's placement and the estimator's nominal one come from one function:
+    the draws scatter around the nominal place, within the tables' ranges."""
+    for segment in ("pelvis", "sternum", "head", "neck", "l_upper_arm", "r_forearm", "r_hand",
+                    "l_thigh", "r_shank", "l_foot", "r_toe"):
+        nominal = nominal_sensor_position(skel, segment)
+        np.testing.assert_array_equal(nominal, sensor_position(skel, segment))
+        rng = np.random.default_rng(3)
+        draws = np.stack([sensor_placement(skel, segment, rng)[1] for _ in range(400)])
+        spread = np.linalg.norm(draws - nominal, axis=1)
+        assert spread.max() < 0.05, segment
+        assert np.linalg.norm(draws.mean(axis=0) - nominal) < 0.4 * spread.mean(), segment
+    # the draws come after the rotation, from the same generator
+    a, b = np.random.default_rng(4), np.random.default_rng(4)
+    random_rotation(b)
+    np.testing.assert_array_equal(sensor_placement(skel, "l_thigh", a)[1],
+                                  sensor_position(skel, "l_thigh", b))

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from fgposer.body import forward_kinematics
+from fgposer.constants import GRAVITY_WORLD_M_S2
 from fgposer.geometry import quat_wxyz_to_matrix
 from fgposer.imu import load_sensor_layout
 from fgposer.recording import load_recording
 from fgposer.sim.cameras import cameras_for_motion
-from fgposer.sim.imu import G_WORLD_M_S2
 from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import load_sim_truth, save_simulation, simulate, summarize
 from fgposer.sim.walk import WalkParams, make_walk
@@ -45,7 +45,7 @@ def test_noiseless_accelerations_integrate_to_the_sensor_path(clean):
         p_true = walk.pose.points_world(np.array([j]), extra[f"imu/{sensor}/p_bone_sensor"][None])
         p_true = p_true[:, 0]
         R_world_sensor = extra["R_world_imuworld"] @ quat_wxyz_to_matrix(imu.quat_wxyz)
-        a_world = (R_world_sensor @ imu.acc_m_s2[..., None])[..., 0] + G_WORLD_M_S2
+        a_world = (R_world_sensor @ imu.acc_m_s2[..., None])[..., 0] + GRAVITY_WORLD_M_S2
         start = 300  # 1 s of walking, from two true positions
         p = [p_true[start], p_true[start + 1]]
         for f in range(start + 1, start + 60):

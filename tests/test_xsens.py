@@ -14,7 +14,8 @@ from write_xsens import (
     write_xsens_txt,
 )
 
-from fgposer.io.imu_files import GRAVITY_M_S2, ImuFileError
+from fgposer.constants import GRAVITY_M_S2
+from fgposer.io.imu_files import ImuFileError
 from fgposer.io.xsens import read_xsens_folder, read_xsens_txt
 
 IMU_DATA = SHARED_DATA / "opensense" / "IMUData"

@@ -19,23 +19,20 @@ from pathlib import Path
 
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.results import metrics
-from fgposer.estimator.run import Estimator
 from fgposer.imu import load_sensor_layout
-from fgposer.io.bvh import read_bvh
+from fgposer.pipeline import estimate_methods, load_motion
 from fgposer.sim.cameras import cameras_for_motion
-from fgposer.sim.motion import prepend_tpose
 from fgposer.sim.noise import load_noise_profile
-from fgposer.sim.retarget import retarget
 from fgposer.sim.simulate import simulate
-from fgposer.sim.walk import WalkParams, make_walk
+from fgposer.sim.walk import WalkParams
 
 
 def clips(args):
-    yield "walk (procedural, circle)", make_walk(WalkParams(duration_s=args.walk_s))
+    walk = WalkParams(duration_s=args.walk_s)
+    yield "walk (procedural, circle)", load_motion("walk", walk=walk)[0]
     folder = Path(args.bvh)
     for path in sorted(folder.glob("*.bvh")) if folder.is_dir() else []:
-        motion, _ = retarget(read_bvh(path, drop_lead_in=True))
-        yield path.stem, prepend_tpose(motion)
+        yield path.stem, load_motion(str(path))[0]
 
 
 def _mpjpe(result: dict, method: str, key: str = "online") -> float:
@@ -61,11 +58,11 @@ def main() -> None:
     print("| --- " * (4 + len(methods)) + "| --- |")
     for name, motion in clips(args):
         sim = simulate(motion, sensors, cameras_for_motion(motion, 1), noise, args.seed)
-        calibration, cells, speed, result = None, [], [], {}
-        for m in methods:
-            estimator = Estimator(sim.recording, load_method(m), motion.skeleton, calibration)
-            calibration = estimator.calibration
-            doc = metrics(estimator.run(), sim.recording)
+        cells, speed, result = [], [], {}
+        estimates, calibration = estimate_methods(
+            sim.recording, [load_method(m) for m in methods], motion.skeleton)
+        for m, est in zip(methods, estimates, strict=True):
+            doc = metrics(est, sim.recording)
             result[m] = doc
             cell = f"{doc['online']['global_mpjpe_cm']:.1f}"
             if "smoothed" in doc:

@@ -21,6 +21,7 @@ import gtsam
 import numpy as np
 
 from fgposer.body import LAYOUTS
+from fgposer.constants import GRAVITY_WORLD_M_S2 as G_WORLD_M_S2
 from fgposer.factors import Q, X
 from fgposer.factors.contact import contact_factor
 from fgposer.factors.floor import floor_factor
@@ -35,7 +36,6 @@ from fgposer.factors.weights import load_factor_weights
 from fgposer.geometry import quat_wxyz_to_matrix
 from fgposer.imu import load_sensor_layout
 from fgposer.sim.cameras import cameras_for_motion
-from fgposer.sim.imu import G_WORLD_M_S2
 from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import simulate
 from fgposer.sim.walk import WalkParams, make_walk

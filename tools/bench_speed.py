@@ -20,8 +20,8 @@ import argparse  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fgposer.estimator.methods import load_method  # noqa: E402
-from fgposer.estimator.run import Estimator  # noqa: E402
 from fgposer.imu import load_sensor_layout  # noqa: E402
+from fgposer.pipeline import estimate_methods  # noqa: E402
 from fgposer.sim.cameras import cameras_for_motion  # noqa: E402
 from fgposer.sim.noise import load_noise_profile  # noqa: E402
 from fgposer.sim.simulate import simulate  # noqa: E402
@@ -38,13 +38,11 @@ def main() -> None:
     sim = simulate(motion, load_sensor_layout("totalcapture13"), cameras_for_motion(motion, 1),
                    load_noise_profile("realistic"), args.seed)
     runs = [("full", None)] + [("fixed-lag", int(lag)) for lag in args.lags.split(",")]
-    calibration = None
     print(f"{len(motion.t_s)} frames at {motion.rate_hz:.0f} Hz, one core")
-    for name, lag in runs:
-        estimator = Estimator(sim.recording, load_method(name, lag=lag), motion.skeleton,
-                              calibration)
-        calibration = estimator.calibration
-        ms = estimator.run().solve_ms
+    estimates, _ = estimate_methods(
+        sim.recording, [load_method(name, lag=lag) for name, lag in runs], motion.skeleton)
+    for (name, lag), est in zip(runs, estimates, strict=True):
+        ms = est.solve_ms
         label = name if lag is None else f"{name} (lag {lag})"
         print(f"{label:22s} {np.median(ms):6.2f} ms/frame median, {np.percentile(ms, 95):6.2f}"
               f" p95, {np.max(ms):6.1f} max")

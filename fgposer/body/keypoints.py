@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgposer.body import anthropometry
+from fgposer.errors import FgposerError
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class KeypointLayout:
 
     def __post_init__(self) -> None:
         if not len(self.names) == len(self.landmarks) == len(self.oks_sigma):
-            raise ValueError(f"layout {self.name}: names, landmarks and sigmas differ in length")
+            raise FgposerError(f"layout {self.name}: names, landmarks and sigmas differ in length")
 
     @property
     def n(self) -> int:

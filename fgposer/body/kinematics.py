@@ -25,6 +25,7 @@ import numpy as np
 
 from fgposer.body import _kernels
 from fgposer.body.skeleton import Skeleton
+from fgposer.errors import FgposerError
 
 
 @dataclass(frozen=True)
@@ -132,14 +133,26 @@ class Pose:
         theta_D_q *= _plan(self.skeleton).moves[segments][:, None, :]
         return R, theta_D_root, theta_D_q
 
+    def lowest_sole_point(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """The lowest of the sole points (``Skeleton.sole_points``) of the ``"l"`` or ``"r"``
+        foot: its index (...,) among them (0 heel, 1 ball, 2 toe) and its world position
+        (..., 3) m, over the pose's batch axes (:func:`lowest_point`)."""
+        return lowest_point(self.points_world(*self.skeleton.sole_points(side)))
+
     @cached_property
     def lowest_sole_z(self) -> dict[str, float]:
-        """Height (m) of the lowest sole point of each foot, {"l": z, "r": z}."""
-        out = {}
-        for side in ("l", "r"):
-            segments, offsets = self.skeleton.sole_points(side)
-            out[side] = float(self.points_world(segments, offsets)[..., 2].min())
-        return out
+        """Height (m) of the lowest sole point of each foot, {"l": z, "r": z} (over all
+        frames of a batched pose)."""
+        return {side: float(self.lowest_sole_point(side)[1][..., 2].min()) for side in ("l", "r")}
+
+
+def lowest_point(points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The lowest (least world z) of each set of points (..., S, 3) m: its index (...,) among
+    the S and its position (..., 3). For a foot's sole points (heel, ball, toe), the point a
+    foot in contact stands on; the first of equally low points."""
+    p = np.asarray(points_world, dtype=float)
+    k = np.argmin(p[..., 2], axis=-1)
+    return k, np.take_along_axis(p, k[..., None, None], axis=-2)[..., 0, :]
 
 
 def forward_kinematics(skel: Skeleton, T_world_pelvis: np.ndarray, q: np.ndarray) -> Pose:
@@ -152,7 +165,7 @@ def forward_kinematics(skel: Skeleton, T_world_pelvis: np.ndarray, q: np.ndarray
     T = np.asarray(T_world_pelvis, dtype=float)
     q = np.asarray(q, dtype=float)
     if T.shape[-2:] != (4, 4) or q.shape[-1:] != (skel.n_dof,):
-        raise ValueError(f"forward_kinematics: expected T_world_pelvis (..., 4, 4) and q "
+        raise FgposerError(f"forward_kinematics: expected T_world_pelvis (..., 4, 4) and q "
                          f"(..., {skel.n_dof}), got {T.shape} and {q.shape}")
     plan = _plan(skel)
     J, D = skel.n_joints, skel.n_dof

@@ -7,6 +7,8 @@ bone, named either by its joint or by the anatomical segment name in ``SEGMENT_A
 
 from __future__ import annotations
 
+from fgposer.errors import FgposerError
+
 # Parent-before-child order; the index of a name is its joint index everywhere in fgposer.
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis",
@@ -35,4 +37,4 @@ def canonical_segment(name: str) -> str:
     if name in SEGMENT_ALIASES:
         return SEGMENT_ALIASES[name]
     known = ", ".join(JOINT_NAMES + tuple(SEGMENT_ALIASES))
-    raise ValueError(f"unknown body segment {name!r}; expected one of: {known}")
+    raise FgposerError(f"unknown body segment {name!r}; expected one of: {known}")

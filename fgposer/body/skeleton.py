@@ -33,7 +33,8 @@ import numpy as np
 from fgposer.body import anthropometry
 from fgposer.body.keypoints import LAYOUTS, landmark_offsets
 from fgposer.body.segments import JOINT_NAMES, canonical_segment
-from fgposer.config import config_path, load_toml
+from fgposer.config import ConfigTable, config_path, load_toml
+from fgposer.errors import FgposerError
 
 X, Y, Z = np.eye(3)
 
@@ -117,7 +118,7 @@ class Skeleton:
         J = len(self.joint_names)
         parents = np.asarray(self.parents, dtype=int)
         if parents[0] != -1 or any(parents[j] >= j or parents[j] < 0 for j in range(1, J)):
-            raise ValueError("Skeleton.parents: expected -1 for joint 0 and a parent index "
+            raise FgposerError("Skeleton.parents: expected -1 for joint 0 and a parent index "
                              "smaller than the child's for every other joint")
         ancestor = np.zeros((J, J), dtype=bool)
         depth = np.zeros(J, dtype=int)
@@ -131,7 +132,7 @@ class Skeleton:
         for j in range(J):
             idx = np.flatnonzero(dof_joint == j)
             if len(idx) and not np.array_equal(idx, np.arange(idx[0], idx[-1] + 1)):
-                raise ValueError(f"Skeleton: DoF of joint {self.joint_names[j]} not contiguous")
+                raise FgposerError(f"Skeleton: DoF of joint {self.joint_names[j]} not contiguous")
             slices.append(slice(int(idx[0]), int(idx[-1]) + 1) if len(idx) else slice(0, 0))
         object.__setattr__(self, "parents", parents)
         object.__setattr__(self, "dof_joint", dof_joint)
@@ -157,7 +158,7 @@ class Skeleton:
         for subjects measured segment by segment.
         """
         if not np.isfinite(height_m) or not 0.5 <= height_m <= 2.5:
-            raise ValueError(f"height_m: expected a standing height in metres (0.5-2.5), "
+            raise FgposerError(f"height_m: expected a standing height in metres (0.5-2.5), "
                              f"got {height_m}")
         offsets = _rest_offsets(height_m)
         parents = np.array([-1] + [JOINT_NAMES.index(s[1]) for s in JOINT_SPECS[1:]])
@@ -168,7 +169,7 @@ class Skeleton:
         for name, scale in (segment_scale or {}).items():
             j = JOINT_NAMES.index(canonical_segment(name))
             if not np.isfinite(scale) or scale <= 0:
-                raise ValueError(f"segment_scale[{name!r}]: expected a positive factor, "
+                raise FgposerError(f"segment_scale[{name!r}]: expected a positive factor, "
                                  f"got {scale}")
             # a bone's size is the offsets of its child joints and of the points it carries
             offsets[parents == j] *= scale
@@ -216,7 +217,7 @@ class Skeleton:
         try:
             return self.dof_names.index(name)
         except ValueError:
-            raise ValueError(f"unknown DoF {name!r}; expected one of {self.dof_names}") from None
+            raise FgposerError(f"unknown DoF {name!r}; expected one of {self.dof_names}") from None
 
     def zero_pose(self) -> np.ndarray:
         """Joint angles (D,) of the T-pose."""
@@ -237,7 +238,7 @@ class Skeleton:
         """Segment indices (N,) and bone-frame offsets (N, 3) m of named landmarks."""
         missing = [n for n in names if n not in self.landmarks]
         if missing:
-            raise ValueError(f"unknown landmark(s) {missing}; known: {sorted(self.landmarks)}")
+            raise FgposerError(f"unknown landmark(s) {missing}; known: {sorted(self.landmarks)}")
         segments = np.array([self.landmarks[n][0] for n in names], dtype=int)
         offsets = np.array([self.landmarks[n][1] for n in names], dtype=float).reshape(-1, 3)
         return segments, offsets
@@ -246,7 +247,7 @@ class Skeleton:
         """Attachment points of a keypoint layout ("coco17", "body25", "body25b",
         "blazepose33"): segment indices (K,) and offsets (K, 3) m, in the layout's order."""
         if layout not in LAYOUTS:
-            raise ValueError(f"unknown keypoint layout {layout!r}; expected one of "
+            raise FgposerError(f"unknown keypoint layout {layout!r}; expected one of "
                              f"{sorted(LAYOUTS)}")
         return self.points(LAYOUTS[layout].landmarks)
 
@@ -254,7 +255,7 @@ class Skeleton:
         """Heel, ball and toe-tip sole points of the ``"l"`` or ``"r"`` foot (on z = 0 when
         standing): segment indices (3,) and offsets (3, 3) m."""
         if side not in ("l", "r"):
-            raise ValueError(f"side: expected 'l' or 'r', got {side!r}")
+            raise FgposerError(f"side: expected 'l' or 'r', got {side!r}")
         return self.points([f"{side}_sole_heel", f"{side}_sole_ball", f"{side}_sole_toe"])
 
     def mirror_dof(self) -> np.ndarray:
@@ -312,22 +313,33 @@ def _rest_offsets(height_m: float) -> np.ndarray:
 
 
 def _rom_from_table(table: dict, names: list[str], dof_joint: list[int], where: str) -> np.ndarray:
-    """ROM (D, 2) rad from a table {joint or side-less joint: {dof: [min_deg, max_deg]}}."""
+    """ROM (D, 2) rad from a table {joint or side-less joint: {dof: [min_deg, max_deg]}}, read
+    strictly (fgposer.config): an unknown table or DoF, an entry that is not two numbers or a
+    min not below its max raise ConfigError naming ``where`` (the file), the table and DoF."""
+    top = ConfigTable(table, where)
+    dofs: dict[str, dict[str, None]] = {}  # table name (joint or side-less) -> its DoF names
+    for name, j in zip(names, dof_joint, strict=True):
+        joint = JOINT_NAMES[j]
+        generic = joint[2:] if _side(joint) else joint
+        for key in dict.fromkeys((joint, generic)):
+            dofs.setdefault(key, {})[name[len(joint) + 1:]] = None
+    tables = {key: top.table(key, {}) for key in dofs}
+    top.finish()
+    entries = {(key, dof): tables[key].numbers(dof, (2,), None, expected="[min_deg, max_deg]")
+               for key, table_dofs in dofs.items() for dof in table_dofs}
+    for sub in tables.values():
+        sub.finish()
     rom = np.empty((len(names), 2))
     for d, (name, j) in enumerate(zip(names, dof_joint, strict=True)):
         joint = JOINT_NAMES[j]
         dof = name[len(joint) + 1:]
         generic = joint[2:] if _side(joint) else joint
-        entry = table.get(joint, {}).get(dof, table.get(generic, {}).get(dof))
+        key = joint if entries[joint, dof] is not None else generic
+        entry = entries[key, dof]
         if entry is None:
-            raise ValueError(f"{where}: no range of motion for DoF {name!r} "
-                             f"(expected [{generic}] {dof} = [min_deg, max_deg])")
-        try:
-            lo, hi = (float(v) for v in entry)
-        except (TypeError, ValueError):
-            raise ValueError(f"{where}: [{generic}] {dof}: expected [min_deg, max_deg], "
-                             f"got {entry!r}") from None
-        if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-            raise ValueError(f"{where}: [{generic}] {dof}: expected min < max, got {entry!r}")
-        rom[d] = np.deg2rad([lo, hi])
+            top.fail(None, f"no range of motion for DoF {name!r} "
+                           f"(expected [{generic}] {dof} = [min_deg, max_deg])")
+        if not entry[0] < entry[1]:
+            tables[key].fail(dof, f"expected min < max, got {tables[key].data[dof]!r}")
+        rom[d] = np.deg2rad(entry)
     return rom

@@ -20,7 +20,7 @@ import numpy as np
 
 from fgposer.body.keypoints import BLAZEPOSE33
 from fgposer.detect.models import model_path
-from fgposer.detect.movenet import _check_frame, make_session
+from fgposer.detect.movenet import check_frame, make_session
 
 DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256
@@ -260,7 +260,7 @@ class BlazePose:
             (``BLAZEPOSE33.names``), and conf (33,) in [0, 1] = the landmark's visibility
             (sigmoid). With no person found, uv_px is NaN and conf 0.
         """
-        _check_frame(frame_bgr)
+        check_frame(frame_bgr)
         result = None
         if self.track and self._roi is not None:
             result = self.landmarks_in_roi(frame_bgr, self._roi)

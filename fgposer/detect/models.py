@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from fgposer.errors import FgposerError, MissingFileError
+
 ENV_VAR = "FGPOSER_MODELS"
 
 # short name -> file name in the models folder
@@ -54,7 +56,7 @@ def find_models_dir(models_dir: str | os.PathLike[str] | None = None) -> Path:
     for d in dirs:
         if d.is_dir():
             return d
-    raise FileNotFoundError(_not_found("the models folder", dirs))
+    raise MissingFileError(_not_found("the models folder", dirs))
 
 
 def model_path(name: str, models_dir: str | os.PathLike[str] | None = None) -> Path:
@@ -73,9 +75,9 @@ def model_path(name: str, models_dir: str | os.PathLike[str] | None = None) -> P
     if as_path.suffix == ".onnx" or as_path.parent != Path("."):
         if as_path.is_file():
             return as_path
-        raise FileNotFoundError(_not_found(f"model file {name!r}", [as_path]))
+        raise MissingFileError(_not_found(f"model file {name!r}", [as_path]))
     if name not in MODEL_FILES:
-        raise ValueError(f"unknown model {name!r}; expected one of {sorted(MODEL_FILES)} "
+        raise FgposerError(f"unknown model {name!r}; expected one of {sorted(MODEL_FILES)} "
                          f"or a path to an .onnx file")
     filename = MODEL_FILES[name]
     dirs = candidate_dirs(models_dir)
@@ -86,7 +88,7 @@ def model_path(name: str, models_dir: str | os.PathLike[str] | None = None) -> P
 
 
 def _raise(what: str, looked: list[Path]) -> Path:
-    raise FileNotFoundError(_not_found(what, looked))
+    raise MissingFileError(_not_found(what, looked))
 
 
 def _not_found(what: str, looked: list[Path]) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 
 from fgposer.body.keypoints import COCO17
 from fgposer.detect.models import model_path
+from fgposer.errors import FgposerError
 
 _INPUT_SIZE = {"lightning": 192, "thunder": 256}
 
@@ -134,7 +135,7 @@ class MoveNet:
             uv_px (17, 2) in full-image pixels (u right, v down), COCO-17 order
             (``COCO17.names``), and conf (17,) in [0, 1].
         """
-        _check_frame(frame_bgr)
+        check_frame(frame_bgr)
         if not self.track:
             return self.infer(frame_bgr)
         hw = frame_bgr.shape[:2]
@@ -166,9 +167,11 @@ class MoveNet:
         return box
 
 
-def _check_frame(frame_bgr: np.ndarray) -> None:
+def check_frame(frame_bgr: np.ndarray) -> None:
+    """Raise ValueError unless ``frame_bgr`` is an (H, W, 3) uint8 image (BGR, as OpenCV
+    reads video frames); the detectors (MoveNet, BlazePose) check their input with it."""
     if not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
         shape = getattr(frame_bgr, "shape", None)
-        raise ValueError(f"frame_bgr: expected an (H, W, 3) uint8 BGR image, got shape {shape}")
+        raise FgposerError(f"frame_bgr: expected an (H, W, 3) uint8 BGR image, got shape {shape}")
     if frame_bgr.dtype != np.uint8:
-        raise ValueError(f"frame_bgr: expected dtype uint8, got {frame_bgr.dtype}")
+        raise FgposerError(f"frame_bgr: expected dtype uint8, got {frame_bgr.dtype}")

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from fgposer.body.keypoints import KeypointLayout
+from fgposer.errors import FgposerError, MissingFileError
 from fgposer.recording import KeypointTrack
 
 
@@ -47,15 +48,15 @@ def detect_video(path: str | os.PathLike[str], detector: Detector,
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"video {path} not found")
+        raise MissingFileError(f"video {path} not found")
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
-            raise ValueError(f"video {path}: OpenCV cannot open this file (not a video, or "
+            raise FgposerError(f"video {path}: OpenCV cannot open this file (not a video, or "
                              f"an unsupported codec)")
         fps = float(cap.get(cv2.CAP_PROP_FPS))
         if not np.isfinite(fps) or fps <= 0:
-            raise ValueError(f"video {path}: no frame rate in the file (CAP_PROP_FPS = {fps})")
+            raise FgposerError(f"video {path}: no frame rate in the file (CAP_PROP_FPS = {fps})")
         total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         if max_frames is not None:
             total = min(total, max_frames) if total > 0 else max_frames
@@ -74,7 +75,7 @@ def detect_video(path: str | os.PathLike[str], detector: Detector,
     finally:
         cap.release()
     if not uvs:
-        raise ValueError(f"video {path}: no frame could be decoded")
+        raise FgposerError(f"video {path}: no frame could be decoded")
     uv_px, conf = np.stack(uvs), np.clip(np.stack(confs), 0.0, 1.0)
     missing = (conf < min_conf) | ~np.isfinite(uv_px).all(axis=-1)
     conf[missing] = 0.0

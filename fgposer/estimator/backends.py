@@ -1,4 +1,4 @@
-"""The two backends that share every factor.
+"""The two backends that share every factor, behind one stepwise interface (:class:`Backend`).
 
 - :class:`PerFrame` (the paper): frame t alone, warm-started from frame t-1, solved to
   convergence by GTSAM's Levenberg-Marquardt, or by scipy's L-BFGS (the paper's
@@ -6,9 +6,17 @@
 - :class:`FixedLag` (ours): GTSAM's IncrementalFixedLagSmoother (or BatchFixedLagSmoother as
   a reference) over a window of ``lag`` frames; each new frame gives an online estimate of
   itself and a smoothed estimate of the frame ``lag`` frames back.
+
+The estimator drives either one frame at a time: ``initial_guess`` -> ``step`` (the frame's
+solution) -> ``smoothed`` (the frames whose smoothed value is final now); ``restart`` starts
+afresh from a pose (the divergence guard), ``window`` gives the frames still in the window
+(their best values so far, at a restart and at the end).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
 
 import gtsam
 import numpy as np
@@ -16,6 +24,46 @@ from scipy.optimize import minimize
 
 from fgposer.estimator.methods import MethodConfig
 from fgposer.factors import Q, X
+
+# the sigma scale of the priors that seed a window on a known pose (the calibration's, or the
+# last good frame's after a restart)
+SEED_SIGMA_SCALE = 0.05
+Poses = list[tuple[int, np.ndarray, np.ndarray]]  # (frame, T (4, 4), q (D,)) each
+
+
+@dataclass(frozen=True, eq=False)
+class FrameSolution:
+    """A frame's solution: T (4, 4) T_world_pelvis, q (D,) joint angles, and the solver's
+    values (to evaluate the frame's factors at, and for the window's other frames)."""
+
+    T: np.ndarray
+    q: np.ndarray
+    values: gtsam.Values
+
+
+class Backend(Protocol):
+    """What the estimator calls, frame by frame (both backends implement it)."""
+
+    def initial_guess(self, f: int, history: Poses) -> tuple[np.ndarray, np.ndarray]:
+        """Frame f's starting point from the last frames' online estimates (oldest first;
+        since the last restart)."""
+
+    def step(self, f: int, factors: list, T_init: np.ndarray,
+             q_init: np.ndarray) -> FrameSolution:
+        """Add frame f with its factors and solve; RuntimeError when GTSAM finds the system
+        indeterminate."""
+
+    def smoothed(self, f: int, solution: FrameSolution) -> Poses:
+        """The frames whose smoothed value is final after frame f (none per frame)."""
+
+    def window(self, solution: FrameSolution | None = None,
+               before: int | None = None) -> Poses:
+        """The frames still in the window (before frame ``before`` only, if given) with their
+        current values (from ``solution``, or the smoother's own estimate), for a restart's
+        flush and the end of the take."""
+
+    def restart(self, f: int, T: np.ndarray, q: np.ndarray) -> FrameSolution | None:
+        """Start afresh at frame f from the pose (T, q): a new window seeded on it."""
 
 
 def _prior_noises(method: MethodConfig, scale: float = 1.0):
@@ -42,8 +90,14 @@ class PerFrame:
         params.setlambdaInitial(1e-4)
         self.params = params
 
-    def solve(self, f: int, factors: list, T_init: np.ndarray, q_init: np.ndarray):
-        """(T (4, 4), q (D,), Values) of frame f from its factors, starting at the warm start."""
+    def initial_guess(self, f: int, history: Poses) -> tuple[np.ndarray, np.ndarray]:
+        """The paper's warm start: frame f-1 itself."""
+        _, T, q = history[-1]
+        return T, q
+
+    def step(self, f: int, factors: list, T_init: np.ndarray,
+             q_init: np.ndarray) -> FrameSolution:
+        """Frame f from its factors, starting at the warm start (with weak priors there)."""
         graph = gtsam.NonlinearFactorGraph()
         for factor in factors:
             graph.add(factor)
@@ -57,7 +111,18 @@ class PerFrame:
             result = self._lbfgs(f, graph, values)
         else:
             result = gtsam.LevenbergMarquardtOptimizer(graph, values, self.params).optimize()
-        return result.atPose3(X(f)).matrix(), result.atVector(Q(f)), result
+        return FrameSolution(result.atPose3(X(f)).matrix(), result.atVector(Q(f)), result)
+
+    def smoothed(self, f: int, solution: FrameSolution) -> Poses:
+        return []
+
+    def window(self, solution: FrameSolution | None = None,
+               before: int | None = None) -> Poses:
+        return []
+
+    def restart(self, f: int, T: np.ndarray, q: np.ndarray) -> FrameSolution | None:
+        """Nothing to reset: each frame is solved on its own."""
+        return None
 
     def _lbfgs(self, f: int, graph, values):
         """The paper's quasi-Newton: L-BFGS on the tangent space at the warm start, with the
@@ -85,11 +150,20 @@ class PerFrame:
 class FixedLag:
     """A sliding window of ``method.lag`` frames in a fixed-lag smoother."""
 
-    def __init__(self, method: MethodConfig, dt_s: float):
+    def __init__(self, method: MethodConfig, dt_s: float, f0: int = 0,
+                 T0: np.ndarray | None = None, q0: np.ndarray | None = None):
+        """A window whose first frame ``f0`` is seeded on (T0, q0) (priors of
+        ``SEED_SIGMA_SCALE`` times the usual sigmas) when it is added."""
         self.method = method
         self.dt_s = dt_s
         self.lag = method.lag
-        lag_s = (method.lag + 0.5) * dt_s
+        self.between_noise, self._angle_sigma = _prior_noises(method)
+        self._new_smoother()
+        self._seed = None if T0 is None else (f0, T0, q0)
+
+    def _new_smoother(self) -> None:
+        method = self.method
+        lag_s = (method.lag + 0.5) * self.dt_s
         if method.solver == "batch":
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(method.max_iterations)
@@ -100,23 +174,35 @@ class FixedLag:
             params.relinearizeSkip = 1
             params.findUnusedFactorSlots = True
             self.smoother = gtsam.IncrementalFixedLagSmoother(lag_s, params)
-        self.between_noise, self._angle_sigma = _prior_noises(method)
         self.frames: list[int] = []
 
-    def add(self, f: int, factors: list, T_init: np.ndarray, q_init: np.ndarray,
-            anchor: tuple[np.ndarray, np.ndarray, float] | None = None) -> gtsam.Values:
-        """Add frame f (its factors and initial guess) and return the window's estimate.
+    def initial_guess(self, f: int, history: Poses) -> tuple[np.ndarray, np.ndarray]:
+        """Frame f-1 moved on at its velocity, once two frames of this window exist."""
+        if len(history) >= 2 and history[-2][0] == f - 2 and history[-2][0] >= self.start:
+            (_, T2, q2), (_, T1, q1) = history[-2], history[-1]
+            return T1 @ (np.linalg.inv(T2) @ T1), 2.0 * q1 - q2
+        _, T, q = history[-1]
+        return T, q
 
-        ``anchor`` = (T, q, sigma scale) puts priors on this frame (the first frame of a
-        window: the calibration, or the last good estimate after a restart); otherwise a
-        weak between-factor ties X(f) to X(f-1).
+    @property
+    def start(self) -> int:
+        """The window's first frame (since the last restart)."""
+        return self.frames[0] if self.frames else (self._seed[0] if self._seed else 0)
+
+    def step(self, f: int, factors: list, T_init: np.ndarray,
+             q_init: np.ndarray) -> FrameSolution:
+        """Add frame f (its factors and initial guess) and solve the window.
+
+        The window's first frame gets priors on its seed; each later one a weak
+        between-factor tying X(f) to X(f-1).
         """
         graph = gtsam.NonlinearFactorGraph()
         for factor in factors:
             graph.add(factor)
-        if anchor is not None:
-            T, q, scale = anchor
-            pose_noise, angle_sigma = _prior_noises(self.method, scale)
+        if self._seed is not None and self._seed[0] == f:
+            _, T, q = self._seed
+            self._seed = None
+            pose_noise, angle_sigma = _prior_noises(self.method, SEED_SIGMA_SCALE)
             graph.add(gtsam.PriorFactorPose3(X(f), gtsam.Pose3(T), pose_noise))
             graph.add(gtsam.PriorFactorVector(
                 Q(f), np.asarray(q, dtype=float),
@@ -137,4 +223,36 @@ class FixedLag:
         for _ in range(self.method.updates_per_frame - 1):
             self.smoother.update()
         self.frames.append(f)
-        return self.smoother.calculateEstimate()
+        result = self.smoother.calculateEstimate()
+        return FrameSolution(result.atPose3(X(f)).matrix(), result.atVector(Q(f)), result)
+
+    def smoothed(self, f: int, solution: FrameSolution) -> Poses:
+        """Frame f - lag, which leaves the window now."""
+        back = f - self.lag
+        if back < self.start:
+            return []
+        return [(back, solution.values.atPose3(X(back)).matrix(),
+                 solution.values.atVector(Q(back)))]
+
+    def window(self, solution: FrameSolution | None = None,
+               before: int | None = None) -> Poses:
+        """The frames still in the window (the last ``lag + 1``; those before ``before``
+        only), at ``solution`` or at the smoother's current estimate (none if the smoother
+        that failed has none to give)."""
+        if solution is not None:
+            values = solution.values
+        else:
+            try:
+                values = self.smoother.calculateEstimate()
+            except RuntimeError:
+                return []
+        last = self.frames[-1] if self.frames else self.start
+        stop = last + 1 if before is None else min(last + 1, before)
+        return [(g, values.atPose3(X(g)).matrix(), values.atVector(Q(g)))
+                for g in range(max(self.start, last - self.lag), stop) if values.exists(X(g))]
+
+    def restart(self, f: int, T: np.ndarray, q: np.ndarray) -> FrameSolution:
+        """A new window whose first frame f is seeded on (T, q), added now without factors."""
+        self._new_smoother()
+        self._seed = (f, T, q)
+        return self.step(f, [], T, q)

@@ -29,10 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import median_filter, uniform_filter1d
 
-from fgposer.geometry import log_so3, quat_wxyz_to_matrix
+from fgposer.constants import GRAVITY_M_S2
+from fgposer.geometry import angle_between, log_so3, quat_wxyz_to_matrix
 from fgposer.recording import ImuStream
+from fgposer.timing import sample_period
 
-GRAVITY_M_S2 = 9.81
 STANCE_RATE_DEG_S = 40.0  # a foot flat on the floor turns slower than this ...
 STANCE_ACC_M_S2 = 1.0  # ... and its |f| is this close to gravity ...
 STANCE_SMOOTH_S = 0.05  # ... averaged over this window
@@ -84,7 +85,7 @@ def _rotations(imu: ImuStream) -> np.ndarray:
 
 
 def _period(imu: ImuStream) -> float:
-    return float(np.median(np.diff(imu.t_s))) if len(imu.t_s) > 1 else 1.0
+    return sample_period(imu.t_s, fallback=1.0)
 
 
 def rate_of_turn(imu: ImuStream, baseline_s: float = STANCE_SMOOTH_S) -> np.ndarray:
@@ -96,8 +97,7 @@ def rate_of_turn(imu: ImuStream, baseline_s: float = STANCE_SMOOTH_S) -> np.ndar
     h = max(1, int(round(0.5 * baseline_s / _period(imu))))
     if n < 2 * h + 1:
         return np.zeros(n)
-    cos = 0.5 * (np.einsum("nij,nij->n", R[:-2 * h], R[2 * h:]) - 1.0)
-    rate = np.arccos(np.clip(cos, -1.0, 1.0)) / (imu.t_s[2 * h:] - imu.t_s[:-2 * h])
+    rate = angle_between(R[:-2 * h], R[2 * h:]) / (imu.t_s[2 * h:] - imu.t_s[:-2 * h])
     return np.r_[np.full(h, rate[0]), rate, np.full(h, rate[-1])]
 
 

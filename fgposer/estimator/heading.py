@@ -24,6 +24,7 @@ import re
 
 import numpy as np
 
+from fgposer.errors import FgposerError
 from fgposer.estimator import gait
 from fgposer.geometry import yaw_of
 from fgposer.recording import ImuStream
@@ -42,7 +43,7 @@ def parse_axis(spec: str) -> np.ndarray:
     """A sensor axis written ``x``, ``+y``, ``-z`` -> its unit vector (3,); ValueError else."""
     match = _AXIS_RE.match(str(spec).strip())
     if not match:
-        raise ValueError(f"heading axis {spec!r}: expected one of x, y, z with an optional "
+        raise FgposerError(f"heading axis {spec!r}: expected one of x, y, z with an optional "
                          f"sign, e.g. -z (the sensor axis that points forward)")
     axis = np.zeros(3)
     axis["xyz".index(match.group(2).lower())] = -1.0 if match.group(1) == "-" else 1.0
@@ -59,7 +60,7 @@ def axis_heading(R_imuworld_ref: np.ndarray, axis_spec: str) -> float:
     v = R_imuworld_ref @ parse_axis(axis_spec)
     elevation = float(np.rad2deg(np.arccos(np.clip(np.hypot(v[0], v[1]), 0.0, 1.0))))
     if elevation > 90.0 - MIN_AXIS_ELEVATION_DEG:
-        raise ValueError(
+        raise FgposerError(
             f"heading axis {axis_spec}: during the hold it points {elevation:.0f} deg from "
             f"the floor plane, too close to vertical to tell which way the subject faces; "
             f"give the sensor axis that points forward")
@@ -108,7 +109,7 @@ def subject_heading(imus: dict[str, ImuStream], reference: str,
             f"the subject's heading assumes the {reference} sensor is strapped x forward, "
             f"z up (no heading axis given and no walking found to check it)")
     else:
-        raise ValueError(
+        raise FgposerError(
             f"cannot tell which way the subject faces: the {reference} sensor is not strapped "
             f"z up (its z axis is {tilt:.0f} deg from vertical), no heading axis was given "
             f"and no walking was found after the hold; pass --heading-axis (the sensor axis "

@@ -10,17 +10,20 @@ and accelerations world accelerations R_world_sensor f + g.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from fgposer.body import Skeleton
+from fgposer.constants import GRAVITY_WORLD_M_S2
+from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
-from fgposer.geometry import quat_wxyz_to_matrix
+from fgposer.geometry import quat_wxyz_to_matrix, slerp_wxyz
 from fgposer.imu import nominal_sensor_position
 from fgposer.recording import Recording
+from fgposer.timing import sample_period
 
-GRAVITY_WORLD_M_S2 = np.array([0.0, 0.0, -9.81])
 MAX_GAP_SAMPLES = 2.5
 
 
@@ -70,30 +73,16 @@ class Measurements:
         return None
 
 
-def _slerp_rows(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Row-wise SLERP of unit quaternions (M, 4) with weights (M,)."""
-    dot = np.sum(q0 * q1, axis=1)
-    q1 = np.where(dot[:, None] < 0, -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    small = theta < 1e-6
-    s = np.sin(np.where(small, 1.0, theta))
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / s)
-    w1 = np.where(small, u, np.sin(u * theta) / s)
-    out = w0[:, None] * q0 + w1[:, None] * q1
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
 def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray | None):
     """Orientation (M, 4) and specific force (M, 3) at t_query, NaN where not covered (the
     force NaN throughout without an accelerometer)."""
     i = np.clip(np.searchsorted(t_s, t_query) - 1, 0, len(t_s) - 2)
     t0, t1 = t_s[i], t_s[i + 1]
     u = np.clip((t_query - t0) / (t1 - t0), 0.0, 1.0)
-    period = np.median(np.diff(t_s))
+    period = sample_period(t_s, fallback=math.nan)  # one sample: nothing is covered
     covered = (t_query >= t_s[0] - 1e-9) & (t_query <= t_s[-1] + 1e-9)
     covered &= (t1 - t0) <= MAX_GAP_SAMPLES * period
-    q = _slerp_rows(quat[i], quat[i + 1], u)
+    q = slerp_wxyz(quat[i], quat[i + 1], u)
     if acc is None:
         f = np.full((len(t_query), 3), np.nan)
     else:
@@ -108,7 +97,7 @@ def frame_times(rec: Recording) -> np.ndarray:
     if rec.keypoints:
         return np.asarray(next(iter(rec.keypoints.values())).t_s)
     if not rec.imus:
-        raise ValueError(f"recording {rec.name!r}: no IMU and no camera data to estimate from")
+        raise FgposerError(f"recording {rec.name!r}: no IMU and no camera data to estimate from")
     return np.asarray(next(iter(rec.imus.values())).t_s)
 
 
@@ -139,7 +128,7 @@ def build_measurements(rec: Recording, skeleton: Skeleton, calibration: Calibrat
         j = np.clip(np.searchsorted(track.t_s, t_s), 0, len(track.t_s) - 1)
         j_prev = np.clip(j - 1, 0, len(track.t_s) - 1)
         j = np.where(np.abs(track.t_s[j_prev] - t_s) < np.abs(track.t_s[j] - t_s), j_prev, j)
-        period = np.median(np.diff(track.t_s)) if len(track.t_s) > 1 else np.inf
+        period = sample_period(track.t_s, fallback=math.inf)
         near = np.abs(track.t_s[j] - t_s) <= 0.5 * period + 1e-9
         uv = np.where(near[:, None, None], track.uv_px[j], np.nan)
         conf = np.where(near[:, None], track.conf[j], 0.0)

@@ -4,6 +4,9 @@ A preset names the backend ("per-frame" or "fixed-lag"), the solver ("lm" or "lb
 frame; "isam2" or "batch" for the window), the lag in frames, and ``[terms.<name>]`` tables
 that override the shipped weights (configs/factors.toml), e.g. ``enabled = false``. A
 ``--config`` file (e.g. from ``fgposer tune``) overrides the preset's weights in turn.
+
+The presets are the files found in configs/methods/ (:func:`available_methods`): a new preset
+is a new file there, nothing else to change.
 """
 
 from __future__ import annotations
@@ -11,11 +14,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from fgposer.config import config_path, load_toml
-from fgposer.factors.weights import FactorWeights, factor_weights_from_dict
+from fgposer.config import available_configs, load_config, shipped_config
+from fgposer.errors import FgposerError
+from fgposer.factors.weights import FactorWeights, factor_weights_from_dict, load_factor_weights
 
-METHODS = ("imu-only", "no-contact", "full-w1", "full", "fixed-lag")
 BACKENDS = {"per-frame": ("lm", "lbfgs"), "fixed-lag": ("isam2", "batch")}
+
+
+def available_methods() -> list[str]:
+    """Names of the shipped method presets (``configs/methods/*.toml``), sorted."""
+    return available_configs("methods")
+
+
+METHODS = tuple(available_methods())  # the shipped presets, found when this module loads
 
 
 @dataclass(frozen=True)
@@ -35,48 +46,45 @@ class MethodConfig:
         return self.backend == "fixed-lag"
 
 
-def _merge(base: dict, override: dict) -> dict:
-    out = {k: dict(v) for k, v in base.items()}
-    for table, values in override.items():
-        out.setdefault(table, {}).update(values)
-    return out
-
-
 def load_method(name_or_path: str | Path, config: str | Path | None = None,
                 lag: int | None = None) -> MethodConfig:
-    """A method preset by name (``full``) or path, with an optional weights file on top."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        if str(name_or_path) not in METHODS:
-            raise ValueError(f"unknown method {name_or_path!r}; expected one of "
-                             f"{', '.join(METHODS)} or a method TOML file")
-        path = config_path(f"methods/{name_or_path}.toml")
-    doc = load_toml(path)
-    known = {"name", "backend", "solver", "lag", "max_iterations", "relative_tolerance",
-             "relinearize_threshold", "updates_per_frame", "terms"}
-    unknown = set(doc) - known
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; expected some of "
-                         f"{sorted(known)}")
-    backend = doc.get("backend", "per-frame")
-    if backend not in BACKENDS:
-        raise ValueError(f"{path}: backend: expected one of {list(BACKENDS)}, got {backend!r}")
-    solver = doc.get("solver", BACKENDS[backend][0])
+    """A method preset by name (``full``) or path, with an optional weights file on top.
+
+    Weights: the shipped configs/factors.toml, then the preset's ``[terms.<name>]`` tables,
+    then ``config`` (tables as in factors.toml). Every file is read strictly: an unknown key,
+    a wrong kind or a bad value raises ConfigError naming that file, its table and the key.
+    """
+    path = shipped_config("methods", name_or_path, "method")
+    top = load_config(path)
+    defaults = MethodConfig(name="")
+    name = top.get("name", str, path.stem)
+    backend = top.get("backend", str, defaults.backend, choices=BACKENDS)
+    solver = top.get("solver", str, BACKENDS[backend][0])
     if solver not in BACKENDS[backend]:
-        raise ValueError(f"{path}: solver: expected one of {BACKENDS[backend]} for the "
-                         f"{backend} backend, got {solver!r}")
-    tables = _merge(load_toml(config_path("factors.toml")), doc.get("terms", {}))
+        allowed = ", ".join(repr(s) for s in BACKENDS[backend])
+        top.fail("solver", f"expected one of {allowed} for the {backend} backend, got "
+                           f"{solver!r}")
+    file_lag = top.get("lag", int, defaults.lag, minimum=1)
+    max_iterations = top.get("max_iterations", int, defaults.max_iterations, minimum=1)
+    relative_tolerance = top.get("relative_tolerance", float, defaults.relative_tolerance,
+                                 minimum=0)
+    relinearize_threshold = top.get("relinearize_threshold", float,
+                                    defaults.relinearize_threshold, minimum=0)
+    updates_per_frame = top.get("updates_per_frame", int, defaults.updates_per_frame,
+                                minimum=1)
+    terms = top.table("terms", None)
+    top.finish()
+    weights = load_factor_weights()
+    if terms is not None:
+        weights = factor_weights_from_dict(terms, base=weights)
     if config is not None:
-        tables = _merge(tables, load_toml(config))
-    weights = factor_weights_from_dict(tables, f"{path} [terms]")
+        weights = load_factor_weights(config, base=weights)
     method = MethodConfig(
-        name=str(doc.get("name", path.stem)), backend=backend, solver=solver,
-        lag=int(doc.get("lag", 10)), max_iterations=int(doc.get("max_iterations", 20)),
-        relative_tolerance=float(doc.get("relative_tolerance", 1e-3)),
-        relinearize_threshold=float(doc.get("relinearize_threshold", 0.01)),
-        updates_per_frame=int(doc.get("updates_per_frame", 2)), weights=weights)
+        name=name, backend=backend, solver=solver, lag=file_lag, max_iterations=max_iterations,
+        relative_tolerance=relative_tolerance, relinearize_threshold=relinearize_threshold,
+        updates_per_frame=updates_per_frame, weights=weights)
     if lag is not None:
         method = replace(method, lag=int(lag))
     if method.lag < 1:
-        raise ValueError(f"lag: expected at least 1 frame, got {method.lag}")
+        raise FgposerError(f"lag: expected at least 1 frame, got {method.lag}")
     return method

@@ -23,6 +23,7 @@ import itertools
 import numpy as np
 
 from fgposer.body import Skeleton, forward_kinematics
+from fgposer.errors import FgposerError
 from fgposer.geometry import angle_between, chordal_mean, quat_wxyz_to_matrix
 from fgposer.recording import ImuStream
 
@@ -38,7 +39,7 @@ ARM_SWING_T_POSE_DEG = 55.0
 def pose_angles(skeleton: Skeleton, pose: str) -> np.ndarray:
     """Joint angles (D,) rad of a calibration pose (module docstring)."""
     if pose not in POSES:
-        raise ValueError(f"calibration pose {pose!r}: expected one of {', '.join(POSES)}")
+        raise FgposerError(f"calibration pose {pose!r}: expected one of {', '.join(POSES)}")
     q = skeleton.zero_pose()
     if pose == "npose":
         for side in ("l", "r"):

@@ -7,39 +7,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fgposer.body import LAYOUTS, Pose, Skeleton
+from fgposer.body import LAYOUTS, Pose
 from fgposer.camera import Camera
+from fgposer.estimator.flags import FLAG_NAMES, Flag
 from fgposer.estimator.measurements import Measurements
 from fgposer.estimator.methods import MethodConfig
-from fgposer.factors.anchor import anchor_factor
-from fgposer.factors.contact import contact_confidence, contact_factor, lower_foot
-from fgposer.factors.floor import floor_factor
+from fgposer.factors import registry
+from fgposer.factors.contact import contact_confidence, lower_foot
 from fgposer.factors.frame import FrameCache
-from fgposer.factors.imu_acceleration import imu_acceleration_factor
-from fgposer.factors.imu_orientation import orientation_factor
-from fgposer.factors.joint_limits import rom_factor
-from fgposer.factors.keypoints import adaptive_biweight, keypoint_factor
-from fgposer.factors.smoothness import smoothness_factor
-from fgposer.factors.stationary_contact import stationary_contact_factor
+from fgposer.factors.keypoints import adaptive_biweight
+from fgposer.factors.term import FrameContext
+from fgposer.geometry import angle_between
 
-TERMS = ("orientation", "rom", "keypoints", "contact", "smoothness", "imu_acceleration",
-         "stationary_contact", "floor", "anchor")
 CONTACT_HEIGHT_M = 0.03  # a still foot is down if its lowest sole point is this close to
 # the lower foot's
-# sensors whose acceleration enters the window: on the trunk the assumed mid-bone position is
-# close to the sensor's; on a limb a few cm off the axis adds omega^2 r + alpha x r, several
-# m/s^2 in a swing
-TRUNK_SEGMENTS = ("pelvis", "spine1", "spine2", "spine3")
-
-# frame flags (bits)
-NO_KEYPOINTS = 1  # no usable detection in any camera
-SENSOR_MISSING = 2  # an IMU had no sample for this frame
-NO_CONTACT = 4  # neither foot is down (both feet off the ground, or no foot sensors)
-RESTARTED = 8  # the divergence guard restarted the estimator at this frame
-REACQUIRED = 16  # the biweight rejected most detections, so they were all taken back
-FLAG_NAMES = {NO_KEYPOINTS: "no_keypoints", SENSOR_MISSING: "sensor_missing",
-              NO_CONTACT: "no_contact", RESTARTED: "restarted", REACQUIRED: "reacquired"}
 REACQUIRE_FRACTION = 0.3  # take the detections back when fewer than this pass the biweight
+
+# the flags by their old module-level names
+NO_KEYPOINTS, SENSOR_MISSING, NO_CONTACT = Flag.NO_KEYPOINTS, Flag.SENSOR_MISSING, Flag.NO_CONTACT
+RESTARTED, REACQUIRED = Flag.RESTARTED, Flag.REACQUIRED
+__all__ = ["FLAG_NAMES", "Flag", "Previous", "frame_factors", "previous_from_pose"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +39,13 @@ class Previous:
     lowest_point: dict[str, tuple[int, np.ndarray, np.ndarray]]  # side -> (segment,
     # offset (3,), world position (3,)) of the foot's lowest sole point
 
+    def down_points(self, feet: dict[str, float]):
+        """(segments (n,), offsets (n, 3) m, confidences (n,)) of the lowest sole points of
+        the feet that are down (side -> how still)."""
+        return (np.array([self.lowest_point[s][0] for s in feet]),
+                np.array([self.lowest_point[s][1] for s in feet]),
+                np.array(list(feet.values())))
+
 
 def previous_from_pose(pose: Pose, cameras: dict[str, Camera],
                        layouts: dict[str, str]) -> Previous:
@@ -62,10 +56,10 @@ def previous_from_pose(pose: Pose, cameras: dict[str, Camera],
     lowest_z, lowest_point = {}, {}
     for side in ("l", "r"):
         segments, offsets = skel.sole_points(side)
-        p = pose.points_world(segments, offsets)
-        k = int(np.argmin(p[:, 2]))
-        lowest_z[side] = float(p[k, 2])
-        lowest_point[side] = (int(segments[k]), offsets[k], p[k])
+        k, low = pose.lowest_sole_point(side)
+        k = int(k)
+        lowest_z[side] = float(low[2])
+        lowest_point[side] = (int(segments[k]), offsets[k], low)
     return Previous(pose, uv, lowest_z, lowest_point)
 
 
@@ -83,8 +77,7 @@ def _foot_rate(meas: Measurements, f: int, i: int, dt_s: float) -> float:
     R0, R1 = meas.R_world_bone[f - 1, i], meas.R_world_bone[f, i]
     if not (np.isfinite(R0).all() and np.isfinite(R1).all()):
         return float("nan")
-    cos = np.clip(0.5 * (np.trace(R0.T @ R1) - 1.0), -1.0, 1.0)
-    return float(np.arccos(cos) / dt_s)
+    return float(angle_between(R0, R1) / dt_s)
 
 
 def foot_confidence(meas: Measurements, f: int, method: MethodConfig,
@@ -129,106 +122,64 @@ def foot_stillness(meas: Measurements, f: int, dt_s: float) -> dict[str, float]:
     return out
 
 
-def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodConfig,
-                  cameras: dict[str, Camera], prev: Previous, window_start: int,
-                  dt_s: float, diagnostics: dict | None = None) -> tuple[dict[str, list], int]:
-    """The factors of frame f by term, and the frame's flags.
-
-    ``diagnostics``, when given, receives what the timeline shows of the frame: each
-    camera's biweights (K,), the contact confidence c_g and the lower-foot switch per foot.
-
-    ``window_start``: the oldest frame whose variables exist (temporal terms reach back to
-    f-2 only when that frame is there).
-    """
-    skel: Skeleton = cache.skeleton
-    W = method.weights
-    out: dict[str, list] = {term: [] for term in TERMS}
-    flags = 0
-
-    def add(term: str, factor) -> None:
-        if factor is not None:
-            out[term].append(factor)
-
-    R_meas = meas.R_world_bone[f]
-    if not np.isfinite(R_meas).all():
-        flags |= SENSOR_MISSING
-    add("orientation", orientation_factor(cache, f, meas.imu_segments, R_meas, W.orientation))
-    add("rom", rom_factor(f, skel.rom_rad, W.rom))
-
-    confidence = foot_confidence(meas, f, method, dt_s)
-    lower = lower_foot(prev.lowest_z)
-    if diagnostics is not None:
-        diagnostics["contact_confidence"] = np.array([confidence["l"], confidence["r"]])
-        diagnostics["lower_foot"] = np.array([lower["l"], lower["r"]])
-    usable_keypoints = 0
-    for name, (uv_all, conf_all) in meas.keypoints.items():
-        layout = LAYOUTS[meas.layout[name]]
-        uv, conf = uv_all[f], conf_all[f]
+def _biweights(ctx: FrameContext) -> None:
+    """Each camera's adaptive biweights (Eq. 7) against frame f-1's projection."""
+    W = ctx.weights.keypoints
+    for name, (uv_all, conf_all) in ctx.meas.keypoints.items():
+        layout = LAYOUTS[ctx.meas.layout[name]]
+        uv, conf = uv_all[ctx.f], conf_all[ctx.f]
         kappa = 2.0 * np.asarray(layout.oks_sigma)
-        w = adaptive_biweight(uv, prev.uv_px[name], kappa, W.keypoints.biweight_s_px,
-                              W.keypoints.biweight_beta) if W.keypoints.adaptive \
-            else np.ones(layout.n)
-        detected = conf >= W.keypoints.min_conf
-        if W.keypoints.adaptive and detected.sum() >= 4 \
-                and (w[detected] > 0).mean() < REACQUIRE_FRACTION:
+        w = adaptive_biweight(uv, ctx.prev.uv_px[name], kappa, W.biweight_s_px,
+                              W.biweight_beta) if W.adaptive else np.ones(layout.n)
+        detected = conf >= W.min_conf
+        if W.adaptive and detected.sum() >= 4 and (w[detected] > 0).mean() < REACQUIRE_FRACTION:
             # The biweight (Eq. 7) rejects detections far from the last estimate's
             # projection. When it rejects most of them the estimate, not the detector, has
             # gone astray, and rejecting them all would keep it astray for good: take the
             # detections back (w = 1, the Cauchy loss still bounds outliers).
             w = np.ones(layout.n)
-            flags |= REACQUIRED
-        if diagnostics is not None:
-            diagnostics[f"biweight/{name}"] = w
-        kp = keypoint_factor(cache, f, cameras[name], layout.name, uv, conf, w, W.keypoints)
-        if kp is not None:
-            usable_keypoints += 1
-            add("keypoints", kp)
-        feet = {}
-        for side in ("l", "r"):
-            k = layout.landmarks.index(f"{side}_ankle")
-            if conf[k] < W.keypoints.min_conf or not np.isfinite(uv[k]).all():
-                continue
-            origin, direction = cameras[name].pixel_to_ray(uv[k][None])
-            weight = confidence[side] * w[k] * lower[side]
-            feet[side] = (direction[0], weight)
-        if feet:
-            add("contact", contact_factor(cache, f, origin, feet, W.contact))
-    if usable_keypoints == 0 and W.keypoints.enabled and meas.keypoints:
-        flags |= NO_KEYPOINTS
+            ctx.flags |= Flag.REACQUIRED
+        ctx.biweights[name] = w
 
-    # the feet that are down: still (their IMU barely accelerates or turns) and (nearly)
-    # the lower one
+
+def frame_context(cache: FrameCache, f: int, meas: Measurements, method: MethodConfig,
+                  cameras: dict[str, Camera], prev: Previous, window_start: int,
+                  dt_s: float, diagnostics: dict | None = None) -> FrameContext:
+    """Frame f's context, with what several terms share: the feet's contact confidence and
+    the lower foot, the biweights, and the feet that are down (still, their IMU barely
+    accelerating or turning, and nearly the lower one)."""
+    ctx = FrameContext(f, cache, meas, method, cameras, prev, window_start, dt_s,
+                       diagnostics=diagnostics)
+    ctx.contact_confidence = foot_confidence(meas, f, method, dt_s)
+    ctx.lower_foot = lower_foot(prev.lowest_z)
+    _biweights(ctx)
     lowest = min(prev.lowest_z.values())
     still = foot_stillness(meas, f, dt_s)
-    down = {side: still[side] for side in ("l", "r")
-            if still[side] > 0.0 and prev.lowest_z[side] < lowest + CONTACT_HEIGHT_M}
-    if not down:
-        flags |= NO_CONTACT
-    if down:
-        segs = np.array([prev.lowest_point[s][0] for s in down])
-        offs = np.array([prev.lowest_point[s][1] for s in down])
-        conf_down = np.array(list(down.values()))
-        if method.temporal:
-            add("floor", floor_factor(cache, f, segs, offs, conf_down, W.floor))
-            if f - 1 >= window_start:
-                add("stationary_contact", stationary_contact_factor(
-                    cache, f, segs, offs, conf_down, W.stationary_contact))
-    if W.anchor.enabled:
-        # the reference method [3]: the lower foot carries the body, held where it was,
-        # weighted by the paper's contact confidence c_g
-        side = "l" if lower["l"] else "r"
-        segment, offset, p_world = prev.lowest_point[side]
-        add("anchor", anchor_factor(cache, f, np.array([segment]), offset[None],
-                                    (p_world * [1.0, 1.0, 0.0])[None],
-                                    np.array([confidence[side]]), W.anchor))
-    # three-frame terms need frame f-2 still in the window (a lag of 2 or more)
-    if method.temporal and f - 2 >= window_start and method.lag >= 2:
-        add("smoothness", smoothness_factor(f - 1, skel.n_dof, dt_s, W.smoothness))
-        use = np.ones(len(meas.imu_segments), dtype=bool)
-        if W.imu_acceleration.trunk_only:
-            use = np.array([name in TRUNK_SEGMENTS for name in meas.segment_names], dtype=bool)
-        if use.any():
-            add("imu_acceleration", imu_acceleration_factor(
-                cache, f - 1, meas.imu_segments[use], meas.imu_offsets[use],
-                meas.acc_world[f - 1][use], dt_s, W.imu_acceleration))
-    return out, flags
+    ctx.feet_down = {side: still[side] for side in ("l", "r")
+                     if still[side] > 0.0 and prev.lowest_z[side] < lowest + CONTACT_HEIGHT_M}
+    if not ctx.feet_down:
+        ctx.flags |= Flag.NO_CONTACT
+    if diagnostics is not None:
+        conf, lower = ctx.contact_confidence, ctx.lower_foot
+        diagnostics["contact_confidence"] = np.array([conf["l"], conf["r"]])
+        diagnostics["lower_foot"] = np.array([lower["l"], lower["r"]])
+        for name, w in ctx.biweights.items():
+            diagnostics[f"biweight/{name}"] = w
+    return ctx
+
+
+def frame_factors(cache: FrameCache, f: int, meas: Measurements, method: MethodConfig,
+                  cameras: dict[str, Camera], prev: Previous, window_start: int,
+                  dt_s: float, diagnostics: dict | None = None) -> tuple[dict[str, list], int]:
+    """The factors of frame f by term (``fgposer.factors.registry`` order), and the frame's
+    flags.
+
+    ``diagnostics``, when given, receives what the timeline shows of the frame: each
+    camera's biweights (K,), the contact confidence c_g and the lower-foot switch per foot.
+    ``window_start``: the oldest frame whose variables exist (a term reaching back to f-k
+    builds only when that frame is there).
+    """
+    ctx = frame_context(cache, f, meas, method, cameras, prev, window_start, dt_s,
+                        diagnostics)
+    factors = {term.name: term.build(ctx) for term in registry.terms()}
+    return factors, int(ctx.flags)

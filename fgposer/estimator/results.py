@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from fgposer.estimator.run import Estimate
 from fgposer.geometry import matrix_to_quat_wxyz
 from fgposer.metrics import evaluate
 from fgposer.recording import Recording
+from fgposer.timing import sample_rate_hz
 
 METRIC_KEYS = ("global_mpjpe_cm", "root_aligned_mpjpe_cm", "orientation_error_deg",
                "jitter_m_s3")
@@ -33,7 +35,7 @@ def metrics(est: Estimate, rec: Recording) -> dict:
     if rec.truth is not None:
         idx = truth_frames(rec, est.t_s)
         T_true, q_true = rec.truth.T_world_pelvis[idx], rec.truth.joint_angles[idx]
-        rate = 1.0 / float(np.median(np.diff(est.t_s)))
+        rate = sample_rate_hz(est.t_s, fallback=math.nan)
         segments = list(rec.sensor_segments().values())
         for label, T, q in (("online", est.T_online, est.q_online),
                             ("smoothed", est.T_smoothed, est.q_smoothed)):

@@ -1,5 +1,5 @@
-"""The estimator loop: one Estimator interface over both backends, with degradation flags and
-a divergence guard."""
+"""The estimator, stepwise: one frame at a time over either backend (``Estimator.step``), with
+degradation flags and a divergence guard; ``Estimator.run`` is the loop over a whole take."""
 
 from __future__ import annotations
 
@@ -10,16 +10,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fgposer.body import Skeleton, forward_kinematics
-from fgposer.estimator.backends import FixedLag, PerFrame
+from fgposer.estimator.backends import Backend, FixedLag, FrameSolution, PerFrame, Poses
 from fgposer.estimator.calibration import Calibration, calibrate
+from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import Measurements, build_measurements
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.poses import pose_angles
-from fgposer.estimator.problem import RESTARTED, TERMS, frame_factors, previous_from_pose
-from fgposer.factors import Q, X
+from fgposer.estimator.problem import Previous, frame_factors, previous_from_pose
+from fgposer.factors import registry
 from fgposer.factors.frame import FrameCache
-from fgposer.geometry import log_so3
+from fgposer.geometry import angle_between
 from fgposer.recording import Recording
+from fgposer.timing import sample_period
 
 # divergence guard: a frame whose root jumps farther than this from the last good frame (per
 # frame since it), or whose cost exceeds the running median by this factor, restarts the
@@ -34,6 +36,30 @@ MIN_COST_SCALE = 1.0
 
 
 @dataclass(frozen=True, eq=False)
+class FrameResult:
+    """What one step gives: frame f's online estimate, and the frames whose smoothed value
+    became final with it.
+
+    Attributes:
+        f: the frame; T (4, 4) T_world_pelvis and q (D,) joint angles, online.
+        flags: the frame's ``Flag`` bits; costs: term -> cost at the online estimate.
+        solve_ms: wall time to build and solve the frame.
+        diagnostics: what the timeline shows of the frame (``Estimate.diagnostics``).
+        smoothed: [(frame, T, q)] final smoothed values (fixed-lag only; a restart also
+            settles the frames its window held).
+    """
+
+    f: int
+    T: np.ndarray
+    q: np.ndarray
+    flags: int
+    costs: dict[str, float]
+    solve_ms: float
+    diagnostics: dict = field(repr=False, default_factory=dict)
+    smoothed: Poses = field(repr=False, default_factory=list)
+
+
+@dataclass(frozen=True, eq=False)
 class Estimate:
     """The estimator's output for F frames (D joint DoF).
 
@@ -41,8 +67,8 @@ class Estimate:
         method: the method's name; t_s (F,) frame times (camera clock).
         T_online, q_online: (F, 4, 4), (F, D) the estimate of each frame when it arrived.
         T_smoothed, q_smoothed: the same after the window (fixed-lag only, else None).
-        flags: (F,) int bit field (fgposer.estimator.problem: NO_KEYPOINTS, SENSOR_MISSING,
-            NO_CONTACT, RESTARTED).
+        flags: (F,) int bit field of ``fgposer.estimator.flags.Flag``: NO_KEYPOINTS,
+            SENSOR_MISSING, NO_CONTACT, RESTARTED, REACQUIRED.
         costs: term -> (F,) cost of that term at the online estimate.
         solve_ms: (F,) wall time to build and solve each frame.
         calibration: the calibration used.
@@ -72,7 +98,7 @@ def _jumped(T_a: np.ndarray, T_b: np.ndarray, frames: int = 1) -> bool:
     if not np.isfinite(T_b).all():
         return True
     move = np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])
-    turn = np.linalg.norm(log_so3(T_a[:3, :3].T @ T_b[:3, :3]))
+    turn = float(angle_between(T_a[:3, :3], T_b[:3, :3]))
     return bool(move > MAX_JUMP_M * frames or turn > min(np.pi, MAX_TURN_RAD * frames))
 
 
@@ -99,123 +125,124 @@ class Estimator:
         self.meas: Measurements = build_measurements(rec, self.skeleton, self.calibration)
         self.cameras = {name: rec.cameras[name] for name in self.meas.keypoints}
         t = self.meas.t_s
-        self.dt_s = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 60.0
+        self.dt_s = sample_period(t, fallback=1.0 / 60.0)
+
+    # ------------------------------------------------------------------ stepwise
+
+    def _new_backend(self) -> Backend:
+        method, calib = self.method, self.calibration
+        if method.temporal:
+            return FixedLag(method, self.dt_s, 0, calib.T_world_pelvis0, self._q0)
+        return PerFrame(method, self.skeleton.n_dof)
+
+    def reset(self) -> None:
+        """Start from the calibration's pose at frame 0 (``step`` then goes frame by frame)."""
+        skel = self.skeleton
+        self._q0 = pose_angles(skel, self.calibration.pose)
+        T0 = self.calibration.T_world_pelvis0
+        self.f = 0
+        self.cache = FrameCache(skel, maxsize=8 * (self.method.lag + 3))
+        self.backend = self._new_backend()
+        self.window_start = 0
+        self.history: Poses = [(-1, T0, self._q0)]  # online estimates since the last restart
+        self.prev: Previous = previous_from_pose(forward_kinematics(skel, T0, self._q0),
+                                                 self.cameras, self.meas.layout)
+        self.cost_history: list[float] = []
+        self.last_good, self.f_good = (T0, self._q0), -1
+        self.solution: FrameSolution | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.f >= self.meas.n_frames
+
+    def step(self) -> FrameResult:
+        """Estimate the next frame: build its factors, solve, guard against divergence."""
+        f, meas, method = self.f, self.meas, self.method
+        start = time.perf_counter()
+        diag: dict = {}
+        factors, flags = frame_factors(self.cache, f, meas, method, self.cameras, self.prev,
+                                       self.window_start, self.dt_s, diag)
+        T_init, q_init = self.backend.initial_guess(f, self.history)
+        try:
+            solution = self.backend.step(f, [x for t in factors for x in factors[t]],
+                                         T_init, q_init)
+            T_f, q_f = solution.T, solution.q
+        except RuntimeError:  # GTSAM: an indeterminate (numerically singular) system
+            solution = None
+            T_f, q_f = self.last_good
+        solve_ms = 1e3 * (time.perf_counter() - start)
+
+        costs = {t: 0.0 for t in factors}
+        if solution is not None:
+            for t in factors:
+                costs[t] = float(sum(x.error(solution.values) for x in factors[t]))
+        total = sum(costs.values())
+        diverged = solution is None or _jumped(self.last_good[0], T_f, max(1, f - self.f_good)) \
+            or not np.isfinite(q_f).all() or (
+                len(self.cost_history) > 30
+                and total > MAX_COST_RATIO * max(MIN_COST_SCALE, np.median(self.cost_history)))
+        smoothed: Poses = []
+        if diverged:
+            # restart from the last good frame: its estimate becomes this frame's start
+            flags |= Flag.RESTARTED
+            T_f, q_f = self.last_good
+            smoothed = self.backend.window(before=f)  # the old window's frames, as they are
+            solution = self.backend.restart(f, T_f, q_f)
+            self.window_start = f
+            self.history = []
+        else:
+            self.cost_history.append(total)
+            self.last_good, self.f_good = (T_f, q_f), f
+        if solution is not None:
+            smoothed += self.backend.smoothed(f, solution)
+        # frames that left the window leave the forward-kinematics cache too
+        if f - method.lag - 2 >= self.window_start:
+            self.cache.forget(f - method.lag - 2)
+        self.history = (self.history + [(f, T_f, q_f)])[-2:]
+        self.prev = previous_from_pose(forward_kinematics(self.skeleton, T_f, q_f),
+                                       self.cameras, meas.layout)
+        self.solution = solution
+        self.f = f + 1
+        return FrameResult(f, T_f, q_f, int(flags), costs, solve_ms, diag, smoothed)
+
+    def finish(self) -> Poses:
+        """At the end of the take: the window's frames, as smooth as they get."""
+        return self.backend.window(self.solution) if self.solution is not None else []
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> Estimate:
+        """The whole take, frame by frame (``step``), into an Estimate."""
         skel, meas, method = self.skeleton, self.meas, self.method
         F, D = meas.n_frames, skel.n_dof
-        cache = FrameCache(skel, maxsize=8 * (method.lag + 3))
-        T_on = np.zeros((F, 4, 4))
-        q_on = np.zeros((F, D))
+        T_on, q_on = np.zeros((F, 4, 4)), np.zeros((F, D))
         T_sm = np.zeros((F, 4, 4)) if method.temporal else None
         q_sm = np.zeros((F, D)) if method.temporal else None
         flags = np.zeros(F, dtype=np.int64)
-        costs = {term: np.zeros(F) for term in TERMS}
+        costs = {t: np.zeros(F) for t in registry.names()}
         solve_ms = np.zeros(F)
         diagnostics: dict[str, np.ndarray] = {}
-        T_prev = self.calibration.T_world_pelvis0
-        q_prev = pose_angles(skel, self.calibration.pose)
-        prev = previous_from_pose(forward_kinematics(skel, T_prev, q_prev), self.cameras,
-                                  meas.layout)
-        backend = PerFrame(method, D) if not method.temporal else FixedLag(method, self.dt_s)
-        window_start, anchor = 0, (T_prev, q_prev, 0.05)
-        cost_history: list[float] = []
-        last_good, f_good = (T_prev, q_prev), -1
-        for f in range(F):
-            start = time.perf_counter()
-            diag: dict = {}
-            factors, frame_flags = frame_factors(cache, f, meas, method, self.cameras, prev,
-                                                 window_start, self.dt_s, diag)
-            all_factors = [x for term in TERMS for x in factors[term]]
-            # the window starts a new frame at frame f-1 moved on at its velocity; the
-            # per-frame solve (the paper) warm-starts at frame f-1 itself
-            if method.temporal and f >= 2 and window_start <= f - 2 \
-                    and not flags[f - 1] & RESTARTED:
-                step = np.linalg.inv(T_on[f - 2]) @ T_on[f - 1]
-                T_init, q_init = T_on[f - 1] @ step, 2.0 * q_on[f - 1] - q_on[f - 2]
-            else:
-                T_init, q_init = T_prev, q_prev
-            failed = False
-            try:
-                if method.temporal:
-                    estimate = backend.add(f, all_factors, T_init, q_init, anchor)
-                    anchor = None
-                    T_f, q_f = estimate.atPose3(X(f)).matrix(), estimate.atVector(Q(f))
-                else:
-                    T_f, q_f, estimate = backend.solve(f, all_factors, T_init, q_init)
-            except RuntimeError:  # GTSAM: an indeterminate (numerically singular) system
-                failed = True
-                T_f, q_f = last_good
-                estimate = None
-            solve_ms[f] = 1e3 * (time.perf_counter() - start)
 
-            total = 0.0
-            for term in TERMS if estimate is not None else ():
-                c = float(sum(x.error(estimate) for x in factors[term]))
-                costs[term][f] = c
-                total += c
-            diverged = failed or _jumped(last_good[0], T_f, max(1, f - f_good)) \
-                or not np.isfinite(q_f).all() or (
-                    len(cost_history) > 30
-                    and total > MAX_COST_RATIO * max(MIN_COST_SCALE, np.median(cost_history)))
-            if diverged:
-                # restart from the last good frame: its estimate becomes this frame's start
-                frame_flags |= RESTARTED
-                T_f, q_f = last_good
-                if method.temporal:
-                    self._smoothed_flush(backend, T_sm, q_sm, f)
-                    backend = FixedLag(method, self.dt_s)
-                    estimate = backend.add(f, [], T_f, q_f, (T_f, q_f, 0.05))
-                    window_start = f
-                else:
-                    estimate = None
-            else:
-                cost_history.append(total)
-                last_good, f_good = (T_f, q_f), f
-            T_on[f], q_on[f], flags[f] = T_f, q_f, frame_flags
-            if method.temporal and estimate is not None:
-                back = f - method.lag
-                if back >= window_start:
-                    T_sm[back] = estimate.atPose3(X(back)).matrix()
-                    q_sm[back] = estimate.atVector(Q(back))
-                if f == F - 1:  # the end: the window's frames are as smooth as they get
-                    for g in range(max(window_start, F - method.lag), F):
-                        T_sm[g] = estimate.atPose3(X(g)).matrix()
-                        q_sm[g] = estimate.atVector(Q(g))
-                for g in range(window_start, f - method.lag - 1):
-                    cache.forget(g)
-            for key, value in diag.items():
+        def settle(poses: Poses) -> None:
+            for g, T, q in poses:
+                T_sm[g], q_sm[g] = T, q
+
+        self.reset()
+        while not self.done:
+            r = self.step()
+            T_on[r.f], q_on[r.f], flags[r.f], solve_ms[r.f] = r.T, r.q, r.flags, r.solve_ms
+            for t, c in r.costs.items():
+                costs[t][r.f] = c
+            for key, value in r.diagnostics.items():
                 if key not in diagnostics:
                     diagnostics[key] = np.zeros((F,) + np.shape(value))
-                diagnostics[key][f] = value
-            T_prev, q_prev = T_f, q_f
-            prev = previous_from_pose(forward_kinematics(skel, T_f, q_f), self.cameras,
-                                      meas.layout)
+                diagnostics[key][r.f] = value
+            if method.temporal:
+                settle(r.smoothed)
             if progress is not None:
-                progress(f + 1, F)
-        if T_sm is not None:  # frames a restart left without a smoothed value keep the online
+                progress(r.f + 1, F)
+        if method.temporal:
+            settle(self.finish())
+            # frames a restart left without a smoothed value keep the online one
             missing = T_sm[:, 3, 3] == 0.0
             T_sm[missing], q_sm[missing] = T_on[missing], q_on[missing]
         return Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
                         solve_ms, self.calibration, skel, diagnostics, meas)
-
-    @staticmethod
-    def _smoothed_flush(backend: FixedLag, T_sm, q_sm, f: int) -> None:
-        """Before a restart: keep the window's current values as its frames' smoothed ones."""
-        try:
-            estimate = backend.smoother.calculateEstimate()
-        except RuntimeError:  # the smoother that failed may have nothing left to give
-            return
-        for g in backend.frames:
-            if g < f and estimate.exists(X(g)):
-                T_sm[g] = estimate.atPose3(X(g)).matrix()
-                q_sm[g] = estimate.atVector(Q(g))
-
-
-def estimate(rec: Recording, method: MethodConfig, skeleton: Skeleton | None = None,
-             calibration: Calibration | None = None, clock_offset_s: float | None = None,
-             progress: Callable[[int, int], None] | None = None) -> Estimate:
-    """Run ``method`` over the whole recording."""
-    return Estimator(rec, method, skeleton, calibration, clock_offset_s).run(progress)
-
-

@@ -13,7 +13,8 @@ import numpy as np
 
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
-from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.robust import robust_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import AnchorWeights
 
 
@@ -44,8 +45,22 @@ def anchor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.n
     def evaluate(values: gtsam.Values, linearize: bool):
         points = cache.points(values, t, name, segments, offsets, linearize)[1:]
         r, jac = anchor_residual(points, target)
-        rows, J = cauchy_rows(r * scale, weights.cauchy_k,
-                              [j * scale[:, :, None] for j in jac] if linearize else None)
-        return rows.ravel(), ([j.reshape(3 * n, -1) for j in J] if linearize else None)
+        return robust_rows(r, jac, scale, weights.cauchy_k)
 
     return custom_factor([X(t), Q(t)], [6, D], 3 * n, evaluate, "foot anchor")
+
+
+def _build(ctx: FrameContext) -> list:
+    """The reference method [3]: the lower foot carries the body, held where it was,
+    weighted by the paper's contact confidence c_g."""
+    if not ctx.weights.anchor.enabled:
+        return []
+    side = "l" if ctx.lower_foot["l"] else "r"
+    segment, offset, p_world = ctx.prev.lowest_point[side]
+    return one(anchor_factor(ctx.cache, ctx.f, np.array([segment]), offset[None],
+                             (p_world * [1.0, 1.0, 0.0])[None],
+                             np.array([ctx.contact_confidence[side]]), ctx.weights.anchor))
+
+
+TERM = Term("anchor", AnchorWeights, _build,
+            "IMU-only reference [3]: the lower foot's sole point held in place")

@@ -13,9 +13,11 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from fgposer.body.keypoints import LAYOUTS
 from fgposer.factors import Q, X
-from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
-from fgposer.factors.robust import cauchy_k, cauchy_rows
+from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.robust import cauchy_k, robust_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import ContactWeights
 
 
@@ -98,10 +100,30 @@ def contact_factor(cache: FrameCache, t: int, origin_world: np.ndarray,
     def evaluate(values: gtsam.Values, linearize: bool):
         _, p, p_D_root, p_D_q = cache.points(values, t, name, ankles, offsets, linearize)
         r, r_D_root, r_D_q, _ = contact_residual((p, p_D_root, p_D_q), origin, dirs, min_dir_z)
-        e = r * inv_sigma
-        J = [r_D_root * inv_sigma[:, :, None], r_D_q * inv_sigma[:, :, None]] if linearize \
-            else None
-        rows, J = cauchy_rows(e, k, J)
-        return rows.ravel(), (root_and_q(*J) if linearize else None)
+        return robust_rows(r, [r_D_root, r_D_q] if linearize else None, inv_sigma, k)
 
     return custom_factor([X(t), Q(t)], [6, D], 2 * len(sides), evaluate, "ground contact")
+
+
+def _build(ctx: FrameContext) -> list:
+    """Per camera, the ankles seen, weighted c_g w_g delta_g (Eq. 9)."""
+    W = ctx.weights
+    out = []
+    for name, (uv_all, conf_all) in ctx.meas.keypoints.items():
+        landmarks = LAYOUTS[ctx.meas.layout[name]].landmarks
+        uv, conf, w = uv_all[ctx.f], conf_all[ctx.f], ctx.biweights[name]
+        feet = {}
+        for side in ("l", "r"):
+            k = landmarks.index(f"{side}_ankle")
+            if conf[k] < W.keypoints.min_conf or not np.isfinite(uv[k]).all():
+                continue
+            origin, direction = ctx.cameras[name].pixel_to_ray(uv[k][None])
+            weight = ctx.contact_confidence[side] * w[k] * ctx.lower_foot[side]
+            feet[side] = (direction[0], weight)
+        if feet:
+            out += one(contact_factor(ctx.cache, ctx.f, origin, feet, W.contact))
+    return out
+
+
+TERM = Term("contact", ContactWeights, _build,
+            "E_G: the lower foot's ankle on its ray's cut with the floor (Eq. 9)")

@@ -8,7 +8,8 @@ import numpy as np
 
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
-from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.robust import robust_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import FloorWeights
 
 
@@ -33,8 +34,17 @@ def floor_factor(cache: FrameCache, t: int, segments: np.ndarray, offsets: np.nd
 
     def evaluate(values: gtsam.Values, linearize: bool):
         r, jac = floor_residual(cache.points(values, t, name, segments, offsets, linearize)[1:])
-        rows, J = cauchy_rows(r * scale, weights.cauchy_k,
-                              [j * scale[:, :, None] for j in jac] if linearize else None)
-        return rows.ravel(), ([j.reshape(n, -1) for j in J] if linearize else None)
+        return robust_rows(r, jac, scale, weights.cauchy_k)
 
     return custom_factor([X(t), Q(t)], [6, D], n, evaluate, "floor")
+
+
+def _build(ctx: FrameContext) -> list:
+    if not (ctx.temporal and ctx.feet_down):
+        return []
+    segments, offsets, confidence = ctx.prev.down_points(ctx.feet_down)
+    return one(floor_factor(ctx.cache, ctx.f, segments, offsets, confidence,
+                            ctx.weights.floor))
+
+
+TERM = Term("floor", FloorWeights, _build, "the window's planted sole points at z = 0")

@@ -10,6 +10,7 @@ import gtsam
 import numpy as np
 
 from fgposer.body import Pose, Skeleton, forward_kinematics
+from fgposer.errors import FgposerError
 from fgposer.factors import Q, X
 
 POSE_DIM = 6
@@ -129,14 +130,14 @@ def custom_factor(keys: Sequence[int], dims: Sequence[int], rows: int,
         linearize = H is not None
         r, jacobians = evaluate(values, linearize)
         if r.shape != (rows,):
-            raise ValueError(f"{name} factor: residual of shape {r.shape}, expected ({rows},)")
+            raise FgposerError(f"{name} factor: residual of shape {r.shape}, expected ({rows},)")
         if linearize:
             if jacobians is None or len(jacobians) != len(keys):
-                raise ValueError(f"{name} factor: expected {len(keys)} Jacobians, got "
+                raise FgposerError(f"{name} factor: expected {len(keys)} Jacobians, got "
                                  f"{0 if jacobians is None else len(jacobians)}")
             for i, (J, dim) in enumerate(zip(jacobians, dims, strict=True)):
                 if J.shape != (rows, dim):
-                    raise ValueError(f"{name} factor: Jacobian {i} of shape {J.shape}, "
+                    raise FgposerError(f"{name} factor: Jacobian {i} of shape {J.shape}, "
                                      f"expected ({rows}, {dim})")
                 H[i] = J
         return r

@@ -13,7 +13,8 @@ import numpy as np
 
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor
-from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.robust import robust_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import ImuAccelerationWeights
 
 
@@ -67,8 +68,30 @@ def imu_acceleration_factor(cache: FrameCache, t: int, segments: np.ndarray,
         pts = [cache.points(values, f, name, segments, offsets, linearize)[1:]
                for f in (t - 1, t, t + 1)]
         r, jac = imu_acceleration_residual(*pts, acc, dt_s)
-        rows, J = cauchy_rows(r * inv_sigma, weights.cauchy_k,
-                              [j * inv_sigma for j in jac] if linearize else None)
-        return rows.ravel(), ([j.reshape(3 * n, -1) for j in J] if linearize else None)
+        return robust_rows(r, jac, inv_sigma, weights.cauchy_k)
 
     return custom_factor(keys, [6, D] * 3, 3 * n, evaluate, "imu acceleration")
+
+
+# sensors whose acceleration enters the window: on the trunk the assumed mid-bone position is
+# close to the sensor's; on a limb a few cm off the axis adds omega^2 r + alpha x r, several
+# m/s^2 in a swing
+TRUNK_SEGMENTS = ("pelvis", "spine1", "spine2", "spine3")
+
+
+def _build(ctx: FrameContext) -> list:
+    if not (ctx.temporal and ctx.reaches(2) and ctx.method.lag >= 2):
+        return []
+    meas, W = ctx.meas, ctx.weights.imu_acceleration
+    use = np.ones(len(meas.imu_segments), dtype=bool)
+    if W.trunk_only:
+        use = np.array([name in TRUNK_SEGMENTS for name in meas.segment_names], dtype=bool)
+    if not use.any():
+        return []
+    return one(imu_acceleration_factor(ctx.cache, ctx.f - 1, meas.imu_segments[use],
+                                       meas.imu_offsets[use], meas.acc_world[ctx.f - 1][use],
+                                       ctx.dt_s, W))
+
+
+TERM = Term("imu_acceleration", ImuAccelerationWeights, _build,
+            "the window's sensor accelerations against their positions' second differences")

@@ -12,8 +12,10 @@ import gtsam
 import numpy as np
 
 from fgposer.body import Pose
+from fgposer.estimator.flags import Flag
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import OrientationWeights
 from fgposer.geometry import hat, matrix_to_quat_wxyz
 
@@ -85,3 +87,14 @@ def orientation_factor(cache: FrameCache, t: int, segments: np.ndarray,
         return whiten * r.ravel(), J
 
     return custom_factor([X(t), Q(t)], [6, D], 3 * len(segments), evaluate, "imu orientation")
+
+
+def _build(ctx: FrameContext) -> list:
+    if not np.isfinite(ctx.meas.R_world_bone[ctx.f]).all():
+        ctx.flags |= Flag.SENSOR_MISSING
+    return one(orientation_factor(ctx.cache, ctx.f, ctx.meas.imu_segments,
+                                  ctx.meas.R_world_bone[ctx.f], ctx.weights.orientation))
+
+
+TERM = Term("orientation", OrientationWeights, _build,
+            "E_O: each IMU's bone orientation (the paper's Eq. 3)")

@@ -13,6 +13,7 @@ import numpy as np
 from fgposer.factors import Q
 from fgposer.factors.frame import custom_factor
 from fgposer.factors.robust import cauchy_k, cauchy_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import RomWeights
 
 
@@ -45,3 +46,11 @@ def rom_factor(t: int, rom_rad: np.ndarray, weights: RomWeights) -> gtsam.Custom
         return e[:, 0] * sqrt_w, [np.diag(inv_sigma * dv * sqrt_w)]
 
     return custom_factor([Q(t)], [D], D, evaluate, "range of motion")
+
+
+def _build(ctx: FrameContext) -> list:
+    return one(rom_factor(ctx.f, ctx.cache.skeleton.rom_rad, ctx.weights.rom))
+
+
+TERM = Term("rom", RomWeights, _build, "E_ROM: joint angles within their range of motion "
+            "(Eqs. 4-5)")

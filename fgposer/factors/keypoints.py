@@ -11,9 +11,11 @@ import gtsam
 import numpy as np
 
 from fgposer.camera import MIN_DEPTH, Camera
+from fgposer.estimator.flags import Flag
 from fgposer.factors import Q, X
-from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
-from fgposer.factors.robust import cauchy_k, cauchy_rows
+from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.robust import cauchy_k, robust_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import KeypointWeights
 
 
@@ -90,11 +92,22 @@ def keypoint_factor(cache: FrameCache, t: int, camera: Camera, layout: str,
         _, p, p_D_root, p_D_q = cache.points(values, t, name, segments, offsets, linearize)
         points = (p[idx], p_D_root[idx], p_D_q[idx]) if linearize else (p[idx], None, None)
         r, r_D_root, r_D_q, _ = keypoint_residual(points, camera, uv_target)
-        e = r * inv_sigma
-        J = [r_D_root * inv_sigma[:, :, None], r_D_q * inv_sigma[:, :, None]] if linearize \
-            else None
-        rows, J = cauchy_rows(e, k, J)
-        return rows.ravel(), (root_and_q(*J) if linearize else None)
+        return robust_rows(r, [r_D_root, r_D_q] if linearize else None, inv_sigma, k)
 
     return custom_factor([X(t), Q(t)], [6, D], 2 * len(idx), evaluate,
                          f"keypoints {camera.name}")
+
+
+def _build(ctx: FrameContext) -> list:
+    W = ctx.weights.keypoints
+    out = []
+    for name, (uv, conf) in ctx.meas.keypoints.items():
+        out += one(keypoint_factor(ctx.cache, ctx.f, ctx.cameras[name], ctx.meas.layout[name],
+                                   uv[ctx.f], conf[ctx.f], ctx.biweights[name], W))
+    if not out and W.enabled and ctx.meas.keypoints:
+        ctx.flags |= Flag.NO_KEYPOINTS
+    return out
+
+
+TERM = Term("keypoints", KeypointWeights, _build,
+            "E_P: 2D keypoints, Cauchy, adaptive biweights (Eqs. 6-8)")

@@ -50,3 +50,22 @@ def cauchy_rows(e: np.ndarray, k: float, jacobians: list[np.ndarray] | None = No
     safe = np.where(norm > 0.0, norm, 1.0)
     scale = np.where(norm > 0.0, np.sqrt(2.0 * rho) / safe, 1.0)
     return e * scale[:, None], None
+
+
+def robust_rows(r: np.ndarray, jacobians: list[np.ndarray] | None, inv_sigma, k: float):
+    """Whiten, apply Cauchy(k) per measurement and flatten: the tail of every robust factor.
+
+    Args:
+        r: (M, d) residuals of M measurements, in their unit.
+        jacobians: None for an error evaluation; else (M, d, n_i) per variable.
+        inv_sigma: 1 / sigma, a scalar or (M, 1) per measurement (whitened e = r inv_sigma).
+        k: Cauchy scale (whitened units).
+    Returns:
+        rows (M * d,) and [(M * d, n_i)] (None without jacobians), as ``custom_factor``'s
+        evaluate returns them.
+    """
+    scale = np.asarray(inv_sigma, dtype=float)
+    J = None if jacobians is None else [
+        j * (scale[..., None] if scale.ndim else scale) for j in jacobians]
+    rows, J = cauchy_rows(r * scale, k, J)
+    return rows.ravel(), (None if J is None else [j.reshape(-1, j.shape[-1]) for j in J])

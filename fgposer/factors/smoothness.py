@@ -9,6 +9,7 @@ import gtsam
 import numpy as np
 
 from fgposer.factors import Q
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import SmoothnessWeights
 
 
@@ -36,3 +37,15 @@ def smoothness_factor(t: int, n_dof: int, dt_s: float,
     for f in (t - 1, t, t + 1):
         origin.insert(Q(f), np.zeros(n_dof))
     return gtsam.LinearContainerFactor(linear, origin)
+
+
+def _build(ctx: FrameContext) -> list:
+    # a three-frame term: frame f-2 must still be in the window (a lag of 2 or more)
+    if not (ctx.temporal and ctx.reaches(2) and ctx.method.lag >= 2):
+        return []
+    return one(smoothness_factor(ctx.f - 1, ctx.cache.skeleton.n_dof, ctx.dt_s,
+                                 ctx.weights.smoothness))
+
+
+TERM = Term("smoothness", SmoothnessWeights, _build,
+            "the window's joint-angle second differences")

@@ -8,7 +8,8 @@ import numpy as np
 
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
-from fgposer.factors.robust import cauchy_rows
+from fgposer.factors.robust import robust_rows
+from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import StationaryContactWeights
 
 
@@ -38,9 +39,19 @@ def stationary_contact_factor(cache: FrameCache, t: int, segments: np.ndarray,
         pts = [cache.points(values, f, name, segments, offsets, linearize)[1:]
                for f in (t - 1, t)]
         r, jac = stationary_residual(*pts)
-        rows, J = cauchy_rows(r * scale, weights.cauchy_k,
-                              [j * scale[:, :, None] for j in jac] if linearize else None)
-        return rows.ravel(), ([j.reshape(3 * n, -1) for j in J] if linearize else None)
+        return robust_rows(r, jac, scale, weights.cauchy_k)
 
     return custom_factor([X(t - 1), Q(t - 1), X(t), Q(t)], [6, D, 6, D], 3 * n, evaluate,
                          "stationary contact")
+
+
+def _build(ctx: FrameContext) -> list:
+    if not (ctx.temporal and ctx.feet_down and ctx.reaches(1)):
+        return []
+    segments, offsets, confidence = ctx.prev.down_points(ctx.feet_down)
+    return one(stationary_contact_factor(ctx.cache, ctx.f, segments, offsets, confidence,
+                                         ctx.weights.stationary_contact))
+
+
+TERM = Term("stationary_contact", StationaryContactWeights, _build,
+            "the window's planted sole points do not slide")

@@ -10,10 +10,12 @@ The window's temporal terms (beyond the paper) have Gaussian sigmas and a Cauchy
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from fgposer.config import config_path, dataclass_from_table, load_toml
+from fgposer.config import ConfigTable, config_path, dataclass_from_table, load_config
 
 
 @dataclass(frozen=True)
@@ -116,35 +118,63 @@ class PriorWeights:
     angles_sigma_rad: float = 1.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class FactorWeights:
-    orientation: OrientationWeights = field(default_factory=OrientationWeights)
-    rom: RomWeights = field(default_factory=RomWeights)
-    keypoints: KeypointWeights = field(default_factory=KeypointWeights)
-    contact: ContactWeights = field(default_factory=ContactWeights)
-    smoothness: SmoothnessWeights = field(default_factory=SmoothnessWeights)
-    imu_acceleration: ImuAccelerationWeights = field(default_factory=ImuAccelerationWeights)
-    stationary_contact: StationaryContactWeights = field(
-        default_factory=StationaryContactWeights)
-    floor: FloorWeights = field(default_factory=FloorWeights)
-    anchor: AnchorWeights = field(default_factory=AnchorWeights)
-    prior: PriorWeights = field(default_factory=PriorWeights)
+    """Every cost term's weights, by term name (the terms of ``fgposer.factors.registry``,
+    each with its weights dataclass and its defaults), and the priors. ``W.keypoints`` is the
+    keypoints term's weights; ``FactorWeights(keypoints=KeypointWeights(lam=1e-3))`` overrides
+    one term and keeps the defaults of the others."""
+
+    terms: dict[str, Any]
+    prior: PriorWeights
+
+    def __init__(self, prior: PriorWeights | None = None, terms: Mapping | None = None,
+                 **by_name: Any):
+        from fgposer.factors import registry  # the terms import this module
+
+        known = {t.name: t.weights for t in registry.terms()}
+        given = {**(terms or {}), **by_name}
+        unknown = sorted(set(given) - set(known))
+        if unknown:
+            raise TypeError(f"FactorWeights: no cost term {', '.join(unknown)}; the terms are "
+                            f"{', '.join(known)}")
+        object.__setattr__(self, "terms", {name: given[name] if name in given else cls()
+                                           for name, cls in known.items()})
+        object.__setattr__(self, "prior", prior if prior is not None else PriorWeights())
+
+    def __getattr__(self, name: str) -> Any:
+        terms = self.__dict__.get("terms")
+        if terms is not None and name in terms:
+            return terms[name]
+        raise AttributeError(f"FactorWeights has no term {name!r}")
 
 
-def factor_weights_from_dict(doc: dict, where: str = "factor weights") -> FactorWeights:
-    """FactorWeights from a dict of tables (as in configs/factors.toml)."""
-    known = {f.name: f.default_factory for f in fields(FactorWeights)}
-    unknown = set(doc) - set(known)
-    if unknown:
-        raise ValueError(f"{where}: unknown table(s) {sorted(unknown)}; expected some of "
-                         f"{sorted(known)}")
-    return FactorWeights(**{
-        name: dataclass_from_table(type(factory()), doc[name], f"{where} [{name}]")
-        for name, factory in known.items() if name in doc
-    })
+def factor_weights_from_dict(doc: Mapping | ConfigTable, where: str = "factor weights",
+                             base: FactorWeights | None = None) -> FactorWeights:
+    """FactorWeights from a dict of tables (as in configs/factors.toml: one ``[<term>]`` table
+    per term of the registry, and ``[prior]``), or from a
+    :class:`~fgposer.config.ConfigTable` (e.g. a preset's ``[terms]``). Keys left out keep
+    ``base``'s values (default: the dataclass defaults). Unknown tables or keys, a wrong kind or
+    a negative number raise ConfigError naming ``where`` (the file), the table and the key."""
+    from fgposer.factors import registry
+
+    table = doc if isinstance(doc, ConfigTable) else ConfigTable(doc, where)
+    base = base if base is not None else FactorWeights()
+    terms = dict(base.terms)
+    for term in registry.terms():
+        sub = table.table(term.name, None)
+        if sub is not None:
+            terms[term.name] = dataclass_from_table(term.weights, sub, base=terms[term.name])
+    sub = table.table("prior", None)
+    prior = dataclass_from_table(PriorWeights, sub, base=base.prior) if sub is not None \
+        else base.prior
+    table.finish()
+    return FactorWeights(prior=prior, terms=terms)
 
 
-def load_factor_weights(path: str | Path | None = None) -> FactorWeights:
-    """Load weights from a TOML file (the shipped configs/factors.toml by default)."""
+def load_factor_weights(path: str | Path | None = None,
+                        base: FactorWeights | None = None) -> FactorWeights:
+    """Load weights from a TOML file (the shipped configs/factors.toml by default); keys the
+    file leaves out keep ``base``'s values (default: the dataclass defaults)."""
     path = Path(path) if path is not None else config_path("factors.toml")
-    return factor_weights_from_dict(load_toml(path), str(path))
+    return factor_weights_from_dict(load_config(path), base=base)

@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from fgposer.errors import OutputExistsError
+
 
 def replace_directory(new: Path, target: Path) -> None:
     """Move ``new`` to ``target``, replacing what is there (renames, not copies)."""
@@ -44,10 +46,10 @@ def staged_directory(target: str | os.PathLike, marker: str, what: str,
     if target.exists():
         earlier = (target / marker).exists()
         if earlier and not overwrite:
-            raise FileExistsError(f"{target}: {what} is already there; pass --overwrite to "
+            raise OutputExistsError(f"{target}: {what} is already there; pass --overwrite to "
                                   f"replace it")
         if not earlier and (not target.is_dir() or any(target.iterdir())):
-            raise FileExistsError(f"{target}: exists and is not {what}; expected a new or "
+            raise OutputExistsError(f"{target}: exists and is not {what}; expected a new or "
                                   f"empty folder (nothing is written over other files)")
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))

@@ -29,7 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from fgposer.geometry import euler_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from fgposer.errors import FgposerError
+from fgposer.geometry import (
+    angle_between,
+    euler_to_matrix,
+    matrix_to_quat_wxyz,
+    quat_wxyz_to_matrix,
+    slerp_wxyz,
+)
 
 # BVH (x, y, z) -> ours (z, x, y): a cyclic permutation, det +1.
 M_OURS_BVH = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -95,7 +102,7 @@ class BvhMotion:
         try:
             return self.joint_names.index(joint_name)
         except ValueError:
-            raise ValueError(f"{self.source}: no joint {joint_name!r}; joints are "
+            raise FgposerError(f"{self.source}: no joint {joint_name!r}; joints are "
                              f"{', '.join(self.joint_names)}") from None
 
     def forward(self) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +143,7 @@ class BvhMotion:
         translations linearly. A sample time that falls on an original frame reproduces it.
         """
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
-            raise ValueError(f"resample: expected a positive rate in Hz, got {rate_hz}")
+            raise FgposerError(f"resample: expected a positive rate in Hz, got {rate_hz}")
         F = self.n_frames
         if F < 2:
             return replace(self, rate_hz=float(rate_hz))
@@ -154,23 +161,6 @@ class BvhMotion:
         t = None if self.t_parent_joint_m is None else lerp(self.t_parent_joint_m)
         return replace(self, rate_hz=float(rate_hz), root_position_m=lerp(self.root_position_m),
                        R_parent_joint=quat_wxyz_to_matrix(q_interp), t_parent_joint_m=t)
-
-
-def slerp_wxyz(q0_wxyz: np.ndarray, q1_wxyz: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Shortest-arc SLERP between unit quaternions (..., 4) (w, x, y, z) at fraction u (...)."""
-    q0 = np.asarray(q0_wxyz, dtype=float)
-    q1 = np.asarray(q1_wxyz, dtype=float)
-    dot = np.sum(q0 * q1, axis=-1)
-    q1 = np.where(dot[..., None] < 0.0, -q1, q1)  # q and -q are the same rotation
-    dot = np.clip(np.abs(dot), -1.0, 1.0)
-    theta = np.arccos(dot)
-    u = np.broadcast_to(np.asarray(u, dtype=float), theta.shape)
-    small = theta < 1e-6
-    sin_t = np.sin(np.where(small, 1.0, theta))
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / sin_t)
-    w1 = np.where(small, u, np.sin(u * theta) / sin_t)
-    q = w0[..., None] * q0 + w1[..., None] * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 # --------------------------------------------------------------------------- units, lead-in
@@ -201,7 +191,7 @@ def detect_unit(rest_positions: np.ndarray, p_world: np.ndarray | None = None,
         if fits:
             return min(fits, key=lambda u: abs(math.log(h * u / TYPICAL_HEIGHT_M)))
     tried = ", ".join(f"{what} {h:.4g}" for what, h in heights)
-    raise ValueError(f"{source}: cannot detect the length unit: figure height in file units "
+    raise FgposerError(f"{source}: cannot detect the length unit: figure height in file units "
                      f"({tried}) fits none of {sorted(UNIT_CANDIDATES_M)} for a {lo}-{hi} m "
                      f"figure; pass unit_m")
 
@@ -225,8 +215,7 @@ def step_score(motion: BvhMotion) -> np.ndarray:
     R = motion.R_parent_joint[:, ~motion.is_end_site]
     if len(R) < 2:
         return np.zeros(0)
-    rel = np.swapaxes(R[:-1], -1, -2) @ R[1:]
-    angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1.0) * 0.5, -1.0, 1.0))
+    angle = angle_between(R[:-1], R[1:])
     usual = np.median(angle, axis=0)
     moving = usual > _STILL_JOINT_RAD
     if not moving.any():
@@ -385,7 +374,7 @@ def _unique(names: list[str]) -> tuple[str, ...]:
 def _header_value(lines: list[str], index: int, label: str, source: str) -> str:
     if index >= len(lines) or not lines[index].strip().startswith(label):
         got = repr(lines[index].strip()) if index < len(lines) else "the end of the file"
-        raise ValueError(f"{source}:{index + 1}: expected '{label} <value>', got {got}")
+        raise FgposerError(f"{source}:{index + 1}: expected '{label} <value>', got {got}")
     return lines[index].strip()[len(label):].strip()
 
 
@@ -394,7 +383,7 @@ def _parse_motion(lines: list[str], start: int, n_channels: int, source: str
     """Parse "Frames:", "Frame Time:" and the frame lines; return values (F, C), frame time s."""
     frames_text = _header_value(lines, start, "Frames:", source)
     if not frames_text.isdigit():
-        raise ValueError(f"{source}:{start + 1}: expected 'Frames: <integer>', got "
+        raise FgposerError(f"{source}:{start + 1}: expected 'Frames: <integer>', got "
                          f"{lines[start].strip()!r}")
     n_frames = int(frames_text)
     dt_text = _header_value(lines, start + 1, "Frame Time:", source)
@@ -403,17 +392,17 @@ def _parse_motion(lines: list[str], start: int, n_channels: int, source: str
     except ValueError:
         frame_time = math.nan
     if not (frame_time > 0 and math.isfinite(frame_time)):
-        raise ValueError(f"{source}:{start + 2}: expected 'Frame Time: <seconds> > 0', got "
+        raise FgposerError(f"{source}:{start + 2}: expected 'Frame Time: <seconds> > 0', got "
                          f"{lines[start + 1].strip()!r}")
     first = start + 2
     numbers = [(n, line.split()) for n, line in enumerate(lines[first:], first + 1)
                if line.strip()]
     for n, words in numbers:
         if len(words) != n_channels:
-            raise ValueError(f"{source}:{n}: expected {n_channels} values on a frame line "
+            raise FgposerError(f"{source}:{n}: expected {n_channels} values on a frame line "
                              f"(one per channel), got {len(words)}")
     if len(numbers) != n_frames:
-        raise ValueError(f"{source}:{start + 1}: expected {n_frames} frame lines after "
+        raise FgposerError(f"{source}:{start + 1}: expected {n_frames} frame lines after "
                          f"'Frames: {n_frames}', found {len(numbers)}")
     try:
         values = np.array([w for _, words in numbers for w in words], dtype=float)
@@ -427,7 +416,7 @@ def _parse_motion(lines: list[str], start: int, n_channels: int, source: str
                 except ValueError:
                     ok = False
                 if not ok:
-                    raise ValueError(f"{source}:{n}: expected a finite number as value "
+                    raise FgposerError(f"{source}:{n}: expected a finite number as value "
                                      f"{k + 1}, got {w!r}") from None
     return values.reshape(n_frames, n_channels), frame_time
 
@@ -452,7 +441,7 @@ def read_bvh(path: str | Path, unit_m: float | None = None,
     lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
     motion_at = next((i for i, line in enumerate(lines) if line.split()[:1] == ["MOTION"]), None)
     if motion_at is None:
-        raise ValueError(f"{source}:{len(lines)}: expected a MOTION section after the "
+        raise FgposerError(f"{source}:{len(lines)}: expected a MOTION section after the "
                          f"HIERARCHY, reached the end of the file")
     tok = _Tokens(lines[:motion_at], source)
     tok.expect("HIERARCHY")
@@ -503,7 +492,7 @@ def read_bvh(path: str | Path, unit_m: float | None = None,
                                   translation_ours[every] if moving.any() else None)
         unit_m = detect_unit(in_file_units.rest_positions(), in_file_units.forward()[1], source)
     elif not (unit_m > 0 and math.isfinite(unit_m)):
-        raise ValueError(f"{source}: unit_m: expected metres per file unit > 0, got {unit_m}")
+        raise FgposerError(f"{source}: unit_m: expected metres per file unit > 0, got {unit_m}")
 
     motion = BvhMotion(
         name=path.stem,

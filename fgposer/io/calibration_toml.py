@@ -21,7 +21,7 @@ A camera's table name and its ``name`` may differ: Pose2Sim before February 2024
 ``[cam_01] name = "cam01"`` (tables numbered, names as the calibration source gave them;
 ``toml_write`` in Pose2Sim/calibration.py), later versions ``[cam_01] name = "cam_01"``.
 :func:`read_calibration_toml` keys cameras by ``name``; :func:`read_cameras` keys them by table
-(and also reads fgposer's own rig files, see :mod:`fgposer.sim.cameras`), so that
+(and also reads fgposer's own rig files, see :mod:`fgposer.io.camera_rig`), so that
 :func:`find_camera` can match a name the user types against both.
 """
 
@@ -36,13 +36,14 @@ from typing import Any
 import numpy as np
 
 from fgposer.camera import Camera
+from fgposer.errors import FgposerError
 from fgposer.geometry import exp_so3
-from fgposer.sim.cameras import load_camera_rig
+from fgposer.io.camera_rig import load_camera_rig
 
 NON_CAMERA_TABLES = ("metadata",)
 
 
-class CalibrationError(ValueError):
+class CalibrationError(FgposerError):
     """A malformed calibration file; the message names the file, the camera and the key."""
 
 
@@ -147,7 +148,7 @@ def read_cameras(path: str | os.PathLike) -> dict[str, Camera]:
       ``size``, ...): keyed by table name (``cam_01``), each Camera named by its ``name``
       key (``cam01`` or ``cam_01``), see the module doc.
     * An fgposer rig file (``[camera.<name>]`` tables, written by
-      :func:`fgposer.sim.cameras.save_camera_rig` and ``fgposer calibrate``): keyed by name.
+      :func:`fgposer.io.camera_rig.save_camera_rig` and ``fgposer calibrate``): keyed by name.
 
     Use :func:`find_camera` to look a camera up by what a user typed. Raises CalibrationError
     naming the file when it is neither kind or a camera is malformed.

@@ -61,8 +61,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fgposer.constants import GRAVITY_M_S2
 from fgposer.io.imu_files import (
-    GRAVITY_M_S2,
     ImuFileError,
     SensorSamples,
     check_increasing,

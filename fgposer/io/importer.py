@@ -37,6 +37,7 @@ import numpy as np
 
 from fgposer.body.segments import JOINT_NAMES, canonical_segment
 from fgposer.camera import Camera
+from fgposer.errors import FgposerError, OutputExistsError
 from fgposer.estimator.heading import parse_axis
 from fgposer.estimator.poses import POSES
 from fgposer.io.calibration_toml import find_camera, read_cameras
@@ -59,6 +60,7 @@ from fgposer.recording import (
     load_recording,
     save_recording,
 )
+from fgposer.timing import sample_rate_hz
 
 IMU_FORMATS = {
     "xsens": "a folder of Xsens MT Manager .txt exports (or one file)",
@@ -77,7 +79,7 @@ _R_ZUP_FROM_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 MIN_DETECTION_RATE = 0.5  # a camera that sees the subject in fewer frames gets a warning
 
 
-class ImportFilesError(ValueError):
+class ImportFilesError(FgposerError):
     """The files given to ``fgposer import`` do not fit together; the message says which."""
 
 
@@ -328,7 +330,7 @@ def read_keypoint_source(source: Source, cameras: dict[str, Camera] | None,
             if not rec.meta.get("camera_calibrated", False):
                 warnings.append(f"camera {camera.name}: uncalibrated (fgposer detect ran "
                                 f"without --calibration); pass --calibration for 3D use")
-        rate = 1.0 / float(np.median(np.diff(track.t_s))) if len(track.t_s) > 1 else 0.0
+        rate = sample_rate_hz(track.t_s, fallback=0.0)
         return CameraImport(camera, track, f"fgposer detect output {root}", rate,
                             "the video's frame times", tuple(warnings))
 
@@ -419,7 +421,7 @@ def import_recording(
                            f"{', '.join(FILE_LAYOUTS)}")
     output = Path(output)
     if (output / "recording.toml").exists() and not overwrite:
-        raise FileExistsError(f"{output}: a recording is already there; pass --overwrite to "
+        raise OutputExistsError(f"{output}: a recording is already there; pass --overwrite to "
                               f"replace it")
     report = ImportReport(output)
 

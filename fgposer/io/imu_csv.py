@@ -29,7 +29,7 @@ keys, wrong types and values outside the lists above are errors naming the file 
 "gravity included" means the accelerometer convention (the specific force): a sensor at rest
 reads +g along the axis pointing up. Every acceleration form becomes the sensor-frame specific
 force the estimator expects, with R = R_world_sensor from the orientation and g = 9.81 m/s²
-(:data:`~fgposer.io.imu_files.GRAVITY_M_S2`):
+(:data:`~fgposer.constants.GRAVITY_M_S2`):
 
 - sensor, included: f = a
 - sensor, removed:  f = a + R^T (0, 0, g)
@@ -52,10 +52,10 @@ from typing import Any
 import numpy as np
 
 from fgposer.config import load_toml
+from fgposer.constants import GRAVITY_M_S2, STANDARD_GRAVITY_M_S2
+from fgposer.errors import FgposerError
 from fgposer.geometry import quat_wxyz_to_matrix
 from fgposer.io.imu_files import (
-    GRAVITY_M_S2,
-    STANDARD_GRAVITY_M_S2,
     ImuFileError,
     SensorSamples,
     check_increasing,
@@ -65,6 +65,7 @@ from fgposer.io.imu_files import (
     unit_quaternions,
     unwrap_counter,
 )
+from fgposer.timing import sample_period
 
 DEFAULT_COLUMNS_FILE = "columns.toml"
 DELIMITERS = (",", ";", "\t")
@@ -117,16 +118,16 @@ class CsvColumns:
         for name, allowed in choices.items():
             value = getattr(self, name)
             if not (value is None or isinstance(value, str)) or value not in allowed:
-                raise ValueError(f"CsvColumns.{name}: expected one of {_listing(allowed)}, got "
+                raise FgposerError(f"CsvColumns.{name}: expected one of {_listing(allowed)}, got "
                                  f"{value!r}")
         if len(self.quat_columns) != 4:
-            raise ValueError(f"CsvColumns.quat_columns: expected 4 names, got "
+            raise FgposerError(f"CsvColumns.quat_columns: expected 4 names, got "
                              f"{self.quat_columns!r}")
         if self.acc_columns is not None and len(self.acc_columns) != 3:
-            raise ValueError(f"CsvColumns.acc_columns: expected 3 names, got "
+            raise FgposerError(f"CsvColumns.acc_columns: expected 3 names, got "
                              f"{self.acc_columns!r}")
         if self.time_wraps_at is not None and self.time_wraps_at <= 0:
-            raise ValueError(f"CsvColumns.time_wraps_at: expected a positive integer, got "
+            raise FgposerError(f"CsvColumns.time_wraps_at: expected a positive integer, got "
                              f"{self.time_wraps_at!r}")
         object.__setattr__(self, "quat_columns", tuple(self.quat_columns))
         if self.acc_columns is not None:
@@ -315,7 +316,7 @@ def read_imu_csv(path: str | os.PathLike, columns: CsvColumns) -> SensorSamples:
                          f"{columns.acc_gravity} converted to the sensor-frame specific force "
                          f"(g = {GRAVITY_M_S2} m/s²)")
 
-    period_s = float(np.median(np.diff(t_s)))
+    period_s = sample_period(t_s)
     dropped, gaps = time_gaps(t_s, period_s)
     if dropped:
         notes.append(f"{dropped} samples missing in {gaps} time gaps (left as gaps)")

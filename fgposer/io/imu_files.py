@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fgposer.constants import GRAVITY_M_S2
+from fgposer.errors import FgposerError
 from fgposer.geometry import (
     euler_to_matrix,
     matrix_to_quat_wxyz,
@@ -42,11 +44,9 @@ QUAT_RENORMALISE_TOLERANCE = 1e-2
 MATRIX_ORTHONORMAL_TOLERANCE = 1e-2
 # ... and a correction counts as one (in the reader's notes) beyond printing's rounding
 ROUNDING_TOLERANCE = 1e-5
-GRAVITY_M_S2 = 9.81  # as the estimator's world model writes g (docs/design.md §4), m/s²
-STANDARD_GRAVITY_M_S2 = 9.80665  # 1 g, for files that give accelerations in g
 
 
-class ImuFileError(ValueError):
+class ImuFileError(FgposerError):
     """A vendor IMU file is missing, malformed or inconsistent; the message names the file,
     the line or column, and what was expected."""
 

@@ -1,4 +1,4 @@
-"""OpenPose per-frame JSON keypoints (read and write) and TRC marker files (read).
+"""OpenPose per-frame JSON keypoints (read and write).
 
 OpenPose writes one JSON file per frame, ``{"people": [{"pose_keypoints_2d": [x, y, c, ...]},
 ...]}``, with (x, y) in px of the distorted image (u right, v down) and c the confidence; an
@@ -41,8 +41,7 @@ of our layout) and the bystanders dropped.
 The frame rate is not in the files: :func:`video_beside` finds the video a folder was made from
 (Pose2Sim, Sports2D and ``fgposer detect`` layouts) and :func:`video_fps` reads its rate.
 
-TRC (OpenSim marker file): header lines, then rows of Frame#, Time, X1 Y1 Z1, ...; see
-:func:`read_trc`.
+TRC marker files (Pose2Sim's 3D output): :mod:`fgposer.io.trc`.
 """
 
 from __future__ import annotations
@@ -53,14 +52,13 @@ import os
 import re
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from fgposer.body.keypoints import LAYOUTS
-from fgposer.io.bvh import M_OURS_BVH
+from fgposer.errors import FgposerError
 from fgposer.recording import KeypointTrack
 
 # Our coco17 keypoint k is OpenPose COCO-18 point COCO17_FROM_COCO18[k].
@@ -94,7 +92,7 @@ DEFAULT_MAX_JUMP = 1.0
 DEFAULT_FPS = 60.0
 
 
-class OpenPoseError(ValueError):
+class OpenPoseError(FgposerError):
     """A malformed OpenPose JSON or TRC file; the message names the file."""
 
 
@@ -352,7 +350,7 @@ def write_openpose_json(
     n_float = np.asarray(track.t_s) * fps
     numbers = np.rint(n_float).astype(int)
     if np.any(np.abs(n_float - numbers) > 1e-3) or np.any(numbers < 0):
-        raise ValueError(
+        raise FgposerError(
             f"t_s: expected non-negative times on the {fps} Hz frame grid (t_s * fps "
             f"integers), got e.g. t_s[0] * fps = {n_float[0]!r}"
         )
@@ -466,71 +464,3 @@ def video_fps(path: str | os.PathLike) -> float:
         raise OpenPoseError(f"{path}: no frame rate in the video (OpenCV gives {fps}); pass fps")
     return fps
 
-
-# --------------------------------------------------------------------------- TRC
-
-
-@dataclass(frozen=True, eq=False)
-class TrcMarkers:
-    """Markers of a TRC file.
-
-    Attributes:
-        marker_names: (M,) names from the header's Frame# line.
-        frame_numbers: (F,) the Frame# column (Pose2Sim's start at 1).
-        t_s: (F,) the Time column, s.
-        p_trc_m: (F, M, 3) positions in the file's axes (Y up for OpenSim), m; NaN if empty.
-    """
-
-    marker_names: tuple[str, ...]
-    frame_numbers: np.ndarray
-    t_s: np.ndarray
-    p_trc_m: np.ndarray
-
-    @property
-    def p_world_m(self) -> np.ndarray:
-        """(F, M, 3) positions in our Z-up world, m: (x, y, z) = (z', x', y') of the file's
-        Y-up axes, the same map as :data:`fgposer.io.bvh.M_OURS_BVH`."""
-        return self.p_trc_m @ M_OURS_BVH.T
-
-
-_TRC_UNITS_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
-
-
-def read_trc(path: str | os.PathLike) -> TrcMarkers:
-    """Read a TRC marker file: positions converted to m (units mm, cm or m in the header)."""
-    path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise OpenPoseError(f"{path}: cannot read as text ({exc})") from None
-    if len(lines) < 5 or not lines[3].startswith("Frame#"):
-        raise OpenPoseError(
-            f"{path}: expected a TRC header of 5 lines, the 4th starting 'Frame#'"
-        )
-    header = dict(zip(lines[1].split("\t"), lines[2].split("\t"), strict=False))
-    units = header.get("Units", "m").strip()
-    if units not in _TRC_UNITS_M:
-        raise OpenPoseError(
-            f"{path}: Units {units!r}; expected one of {', '.join(_TRC_UNITS_M)}"
-        )
-    names = tuple(n.strip() for n in lines[3].split("\t")[2:] if n.strip())
-    rows = []
-    for i, line in enumerate(lines[5:], start=6):
-        if not line.strip():
-            continue
-        cells = line.split("\t")
-        if len(cells) < 2 + 3 * len(names):
-            cells += [""] * (2 + 3 * len(names) - len(cells))
-        try:
-            rows.append([float(c) if c.strip() else math.nan for c in cells[: 2 + 3 * len(names)]])
-        except ValueError:
-            raise OpenPoseError(f"{path}: line {i}: expected numbers") from None
-    if not rows:
-        raise OpenPoseError(f"{path}: expected rows of Frame#, Time, X1, Y1, Z1, ...; none")
-    data = np.array(rows)
-    return TrcMarkers(
-        marker_names=names,
-        frame_numbers=data[:, 0].astype(int),
-        t_s=data[:, 1],
-        p_trc_m=data[:, 2:].reshape(len(data), len(names), 3) * _TRC_UNITS_M[units],
-    )

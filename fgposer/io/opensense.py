@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from fgposer.body.segments import JOINT_NAMES, SEGMENT_ALIASES
+from fgposer.errors import FgposerError
 from fgposer.geometry import matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from fgposer.io.imu_files import (
     MATRIX_ORTHONORMAL_TOLERANCE,
@@ -42,6 +43,7 @@ from fgposer.io.imu_files import (
     read_text_table,
     unit_quaternions,
 )
+from fgposer.timing import sample_rate_hz
 
 _SETTINGS = ("XsensDataReaderSettings", "APDMDataReaderSettings")
 
@@ -138,7 +140,7 @@ def opensim_segment(name: str) -> str:
         return OPENSIM_SEGMENTS[base]
     if base in JOINT_NAMES or base in SEGMENT_ALIASES:
         return base
-    raise ValueError(f"unknown OpenSim body or frame {name!r}; expected one of "
+    raise FgposerError(f"unknown OpenSim body or frame {name!r}; expected one of "
                      f"{', '.join(OPENSIM_SEGMENTS)} (optionally with '_imu'), or an fgposer "
                      f"segment: {', '.join(JOINT_NAMES + tuple(SEGMENT_ALIASES))}")
 
@@ -214,11 +216,11 @@ def _check_rotation(R: np.ndarray | None) -> np.ndarray | None:
         return None
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3) or not np.isfinite(R).all():
-        raise ValueError(f"R_zup_file: expected a finite (3, 3) rotation matrix, got shape "
+        raise FgposerError(f"R_zup_file: expected a finite (3, 3) rotation matrix, got shape "
                          f"{R.shape}")
     err = float(np.abs(R.T @ R - np.eye(3)).max())
     if err > MATRIX_ORTHONORMAL_TOLERANCE or np.linalg.det(R) <= 0:
-        raise ValueError(f"R_zup_file: expected a rotation matrix, got |R^T R - I| = "
+        raise FgposerError(f"R_zup_file: expected a rotation matrix, got |R^T R - I| = "
                          f"{err:.3g} and det = {np.linalg.det(R):.4f}")
     U, _, Vt = np.linalg.svd(R)
     return U @ Vt
@@ -250,7 +252,7 @@ def _data_rate(path: Path, keys: dict[str, str], t_s: np.ndarray) -> float:
     if len(t_s) < 2:
         raise ImuFileError(f"{path}: one row and no DataRate; expected DataRate=... or two "
                            f"rows")
-    return 1.0 / float(np.median(np.diff(t_s)))
+    return sample_rate_hz(t_s)
 
 
 def _quaternion_cells(table: TextTable, names: tuple[str, ...]) -> np.ndarray:

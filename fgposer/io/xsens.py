@@ -54,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fgposer.constants import GRAVITY_M_S2
 from fgposer.geometry import matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from fgposer.io.imu_files import (
-    GRAVITY_M_S2,
     ImuFileError,
     SensorSamples,
     TextTable,
@@ -70,6 +70,7 @@ from fgposer.io.imu_files import (
     unit_quaternions,
     unwrap_counter,
 )
+from fgposer.timing import sample_rate_hz
 
 PACKET_COUNTER_MODULUS = 2**16
 SAMPLE_TIME_FINE_HZ = 10_000
@@ -274,7 +275,7 @@ def _times(table: TextTable, header: dict[str, str], rate_hz: float | None
                 if len(t_s) < 2:
                     raise ImuFileError(f"{path}: one sample and no '// Update Rate: ...Hz' "
                                        f"line; expected the rate or two samples")
-                rate_hz = 1.0 / float(np.median(np.diff(t_s)))
+                rate_hz = sample_rate_hz(t_s)
             return (t_s, rate_hz, modulus / SAMPLE_TIME_FINE_HZ, dropped,
                     f"time from SampleTimeFine (10 kHz ticks, wrapping at {modulus})")
         if len(empty) < len(table.rows):

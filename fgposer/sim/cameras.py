@@ -1,4 +1,4 @@
-"""Simulated camera rigs: cameras on a ring around the capture area, and rig files.
+"""Simulated camera rigs: cameras on a ring around the capture area.
 
 Frames (docs/design.md §2): world z up with the floor at z = 0; cameras are OpenCV cameras built
 with :meth:`fgposer.camera.Camera.look_at` (no roll). An azimuth is measured in the floor
@@ -15,23 +15,18 @@ towards a camera fall below the image: they are 22 deg below the axis, the half 
 is 21 deg.) The first camera sits at 45 deg, so a single camera sees a walk along +x
 obliquely from the front left, as TotalCapture's cameras see their subjects.
 
-Rig files (``load_camera_rig``, ``save_camera_rig``) are TOML with one ``[camera.<name>]``
-table per camera, holding :meth:`Camera.to_dict` keys (``rvec_cam_world`` may replace
-``R_cam_world``, see :meth:`Camera.from_dict`); ``configs/cameras/lab4.toml`` is
-``ring_cameras(4)``.
+Rig files (TOML, ``configs/cameras/lab4.toml`` is ``ring_cameras(4)``) are read and written by
+:mod:`fgposer.io.camera_rig`; ``load_camera_rig`` and ``save_camera_rig`` are re-exported here
+for ``fgposer/cli.py``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from pathlib import Path
-
 import numpy as np
-import tomli_w
 from numpy.typing import ArrayLike
 
 from fgposer.camera import Camera
-from fgposer.config import load_toml
+from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_shape
 from fgposer.sim.motion import Motion
 
@@ -53,7 +48,6 @@ _RADIUS_GROWTH = 1.05
 # The default ring keeps a person 2 m from its centre in view: the nearest approach it allows.
 _NEAREST_APPROACH_M = RING_RADIUS_M - 2.0
 _MIN_DISPLACEMENT_M = 0.5
-_TOP_LEVEL_KEYS = {"camera", "name", "description"}
 
 
 def ring_cameras(
@@ -82,11 +76,11 @@ def ring_cameras(
         look_at_height_m: every camera aims at centre + (0, 0, look_at_height_m).
     """
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n: expected a positive number of cameras, got {n!r}")
+        raise FgposerError(f"n: expected a positive number of cameras, got {n!r}")
     center = check_finite(check_shape(center_world, (3,), "center_world"), "center_world")
     for name, value in (("radius_m", radius_m), ("fx_px", fx_px)):
         if not np.isfinite(value) or value <= 0:
-            raise ValueError(f"{name}: expected a positive number, got {value!r}")
+            raise FgposerError(f"{name}: expected a positive number, got {value!r}")
     target = center + np.array([0.0, 0.0, look_at_height_m])
     cameras = []
     for i in range(int(n)):
@@ -155,53 +149,8 @@ def cameras_for_motion(
         if all(np.all(camera.visible(points, margin_px)) for camera in cameras):
             return cameras
         radius_m *= _RADIUS_GROWTH
-    raise ValueError(
+    raise FgposerError(
         f"cameras_for_motion: motion {motion.name!r} (root path within {extent_m:.1f} m of its "
         f"centre) does not fit in a {width_px} x {height_px} px image with fx = {fx_px} px "
         f"from any radius up to max_radius_m = {max_radius_m} m"
     )
-
-
-def load_camera_rig(path: str | Path) -> list[Camera]:
-    """Read a rig file: cameras in the file's order, from its ``[camera.<name>]`` tables.
-
-    A table's ``name`` key may be left out (the table name is used); if given it must equal
-    the table name. Errors are ValueError naming the file and the camera table.
-    """
-    path = Path(path)
-    doc = load_toml(path)
-    unknown = set(doc) - _TOP_LEVEL_KEYS
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; expected [camera.<name>] "
-                         f"tables (and optionally name, description)")
-    tables = doc.get("camera")
-    if not isinstance(tables, dict) or not tables:
-        raise ValueError(f"{path}: expected at least one [camera.<name>] table")
-    cameras = []
-    for name, table in tables.items():
-        where = f"{path} [camera.{name}]"
-        if not isinstance(table, dict):
-            raise ValueError(f"{where}: expected a table of camera keys, got {table!r}")
-        if table.get("name", name) != name:
-            raise ValueError(f"{where}: name {table['name']!r} differs from the table name "
-                             f"{name!r}")
-        cameras.append(Camera.from_dict({**table, "name": name}, where=where))
-    return cameras
-
-
-def save_camera_rig(
-    cameras: Sequence[Camera], path: str | Path, description: str | None = None
-) -> None:
-    """Write cameras to a rig file readable by :func:`load_camera_rig` (floats round-trip
-    exactly). Raises ValueError for no cameras or duplicate names."""
-    names = [camera.name for camera in cameras]
-    if not names:
-        raise ValueError("save_camera_rig: expected at least one camera")
-    duplicates = sorted({name for name in names if names.count(name) > 1})
-    if duplicates:
-        raise ValueError(f"save_camera_rig: duplicate camera name(s) {duplicates}")
-    doc: dict = {}
-    if description is not None:
-        doc["description"] = description
-    doc["camera"] = {camera.name: camera.to_dict() for camera in cameras}
-    Path(path).write_bytes(tomli_w.dumps(doc).encode())

@@ -48,27 +48,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgposer.body import Skeleton
+from fgposer.constants import GRAVITY_WORLD_M_S2
+from fgposer.errors import FgposerError
 from fgposer.geometry import (
     exp_so3,
-    log_so3,
     matrix_to_quat_wxyz,
     quat_wxyz_to_matrix,
     rotation_z,
+    slerp_so3,
 )
-from fgposer.imu import _LIMB, _TIP_LANDMARK, _TRUNK, _TRUNK_JITTER_M, SensorLayout
+from fgposer.imu import SensorLayout, sensor_position
 from fgposer.recording import ImuStream
 from fgposer.sim.motion import Motion
 from fgposer.sim.noise import ImuNoise
 
-# Gravity (m/s²) as docs/design.md §4 writes it, g = (0, 0, -9.81) in the world frame: the rounded
-# 9.81, not standard gravity 9.80665, so the simulator and the acceleration factor agree.
-GRAVITY_M_S2 = 9.81
-G_WORLD_M_S2 = np.array([0.0, 0.0, -GRAVITY_M_S2])
-
 # Relative rate mismatch below which the motion's frames are used as IMU samples directly.
 _RATE_TOLERANCE = 1e-6
-
-_MIRROR_POINT = np.array([1.0, -1.0, 1.0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,7 +104,8 @@ def sensor_placement(
     """A random mounting of one sensor on ``segment`` (a joint name or a segment alias).
 
     The rotation is uniform over SO(3): the estimator must not rely on a nominal mounting.
-    The position follows the tables above: on the limb surface halfway along the bone, on the
+    The position is :func:`fgposer.imu.sensor_position` drawn with ``rng`` around the
+    nominal place the estimator assumes: on the limb surface halfway along the bone, on the
     back of the pelvis (sacrum), lumbar and thoracic spine, on the front of the chest for the
     sternum (``spine3``), on top of the head (the ``head_top`` landmark, +-1 cm horizontally).
     Draws from ``rng``: the rotation first, then the position jitter.
@@ -117,39 +113,8 @@ def sensor_placement(
     Returns:
         R_bone_sensor (3, 3), sensor frame -> bone frame; p_bone_sensor (3,) m, bone frame.
     """
-    j = skeleton.joint_index(segment)
-    name = skeleton.joint_names[j]
-    side = name[:2] if name[:2] in ("l_", "r_") else ""
-    key = "l_" + name[2:] if side else name
-    mirror = _MIRROR_POINT if side == "r_" else np.ones(3)
-    children = np.flatnonzero(skeleton.parents == j)
     R_bone_sensor = random_rotation(rng)
-
-    if name == "head":
-        jitter = rng.uniform(-_TRUNK_JITTER_M, _TRUNK_JITTER_M, size=2)
-        p_bone_sensor = skeleton.landmarks["head_top"][1] + np.array([*jitter, 0.0])
-    elif key in _TRUNK:
-        normal, depth = _TRUNK[key]
-        child = next(c for c in children if abs(skeleton.offsets[c, 1]) < 1e-9)
-        jitter = rng.uniform(-_TRUNK_JITTER_M, _TRUNK_JITTER_M, size=2)
-        p_bone_sensor = (0.5 * skeleton.offsets[child]
-                         + depth * skeleton.height_m * np.asarray(normal)
-                         + np.array([0.0, *jitter]))  # the trunk normals are +-x
-    else:
-        normal, (r_min, r_max), azimuth_deg = _LIMB[key]
-        if key in _TIP_LANDMARK:
-            end = skeleton.landmarks[side + _TIP_LANDMARK[key][2:]][1]
-        else:
-            (child,) = children
-            end = skeleton.offsets[child]
-        axis = end / np.linalg.norm(end)
-        n = np.asarray(normal) * mirror
-        n = n - (n @ axis) * axis
-        n /= np.linalg.norm(n)
-        azimuth = np.deg2rad(rng.uniform(-azimuth_deg, azimuth_deg))
-        n = exp_so3(azimuth * axis) @ n
-        p_bone_sensor = 0.5 * end + rng.uniform(r_min, r_max) * n
-    return R_bone_sensor, np.asarray(p_bone_sensor, dtype=float)
+    return R_bone_sensor, sensor_position(skeleton, segment, rng)
 
 
 # --------------------------------------------------------------------------- simulation
@@ -176,7 +141,7 @@ def simulate_imus(
     t_s = motion.t_s
     n_samples = len(t_s)
     if n_samples < 3:
-        raise ValueError(f"simulate_imus: expected a motion spanning at least 3 IMU samples at "
+        raise FgposerError(f"simulate_imus: expected a motion spanning at least 3 IMU samples at "
                          f"{noise.rate_hz} Hz, got {n_samples}")
     dt = (t_s[-1] - t_s[0]) / (n_samples - 1)
     skel = motion.skeleton
@@ -201,7 +166,7 @@ def simulate_imus(
     R_world_sensor = pose.R_world_joint[:, segments] @ R_bone_sensor
     p_world_sensor = pose.points_world(segments, p_bone_sensor)
     a_world = second_difference(p_world_sensor, dt)
-    f_sensor = np.einsum("nsji,nsj->nsi", R_world_sensor, a_world - G_WORLD_M_S2)
+    f_sensor = np.einsum("nsji,nsj->nsi", R_world_sensor, a_world - GRAVITY_WORLD_M_S2)
 
     # errors, (S, N, ...)
     n_sensors = len(names)
@@ -276,7 +241,7 @@ def _motion_at_rate(motion: Motion, rate_hz: float) -> Motion:
     if abs(motion.rate_hz - rate_hz) <= _RATE_TOLERANCE * rate_hz:
         return motion
     if motion.rate_hz < rate_hz:
-        raise ValueError(
+        raise FgposerError(
             f"simulate_imus: motion {motion.name!r} is sampled at {motion.rate_hz:.6g} Hz, "
             f"slower than the IMU rate {rate_hz:.6g} Hz; linear interpolation would put its "
             f"acceleration into impulses at the motion's frames. Provide the motion at "
@@ -292,10 +257,8 @@ def _resample(motion: Motion, t_s: np.ndarray) -> Motion:
     i = np.clip(np.searchsorted(motion.t_s, t_s, side="right") - 1, 0, motion.n_frames - 2)
     s = np.clip((t_s - motion.t_s[i]) / (motion.t_s[i + 1] - motion.t_s[i]), 0.0, 1.0)
     T0, T1 = motion.T_world_pelvis[i], motion.T_world_pelvis[i + 1]
-    R0 = T0[:, :3, :3]
-    step = log_so3(np.swapaxes(R0, -1, -2) @ T1[:, :3, :3])
     T = np.zeros((len(t_s), 4, 4))
-    T[:, :3, :3] = R0 @ exp_so3(s[:, None] * step)
+    T[:, :3, :3] = slerp_so3(T0[:, :3, :3], T1[:, :3, :3], s)
     T[:, :3, 3] = (1.0 - s)[:, None] * T0[:, :3, 3] + s[:, None] * T1[:, :3, 3]
     T[:, 3, 3] = 1.0
     q = (1.0 - s)[:, None] * motion.q[i] + s[:, None] * motion.q[i + 1]

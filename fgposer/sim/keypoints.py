@@ -56,6 +56,7 @@ import numpy as np
 from fgposer.body import LAYOUTS, Pose, Skeleton, forward_kinematics
 from fgposer.body import anthropometry as anthro
 from fgposer.camera import Camera
+from fgposer.errors import FgposerError
 from fgposer.recording import KeypointTrack
 from fgposer.sim.motion import Motion
 from fgposer.sim.noise import KeypointNoise
@@ -322,7 +323,7 @@ def camera_frames(motion: Motion, rate_hz: float) -> np.ndarray:
     step = motion.rate_hz / rate_hz
     k = round(step)
     if k < 1 or abs(step - k) > _RATE_TOLERANCE * step:
-        raise ValueError(
+        raise FgposerError(
             f"camera rate {rate_hz} Hz: expected a whole fraction of the motion's rate "
             f"{motion.rate_hz:.6g} Hz (motion rate / camera rate = {step:.6g}); resample the "
             f"motion or choose another rate_hz"
@@ -353,7 +354,7 @@ def simulate_keypoints(
     distorted image; conf 0 and NaN pixels where nothing was detected) and the truth.
     """
     if layout not in LAYOUTS:
-        raise ValueError(f"unknown keypoint layout {layout!r}; expected one of "
+        raise FgposerError(f"unknown keypoint layout {layout!r}; expected one of "
                          f"{sorted(LAYOUTS)}")
     spec = LAYOUTS[layout]
     frames = camera_frames(motion, noise.rate_hz)

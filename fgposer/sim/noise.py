@@ -11,7 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from fgposer.config import config_path, dataclass_from_table, load_toml
+from fgposer.config import (
+    ConfigTable,
+    available_configs,
+    dataclass_from_table,
+    load_config,
+    shipped_config,
+)
 
 
 @dataclass(frozen=True)
@@ -77,30 +83,31 @@ class NoiseProfile:
     keypoints: KeypointNoise
 
 
-def _section(cls, table: dict, where: str):
-    section = dataclass_from_table(cls, table, where)
+def available_noise_profiles() -> list[str]:
+    """Names of the shipped noise profiles (``configs/noise/*.toml``), sorted."""
+    return available_configs("noise")
+
+
+def _section(cls, table: ConfigTable):
+    section = dataclass_from_table(cls, table)
     if section.rate_hz <= 0:
-        raise ValueError(f"{where}: rate_hz: expected a positive rate, got {section.rate_hz}")
+        table.fail("rate_hz", f"expected a positive rate, got {section.rate_hz}")
     for f in fields(cls):
         value = getattr(section, f.name)
         if f.name.endswith("_rate") and value > 1:
-            raise ValueError(f"{where}: {f.name}: expected a probability in [0, 1], got "
-                             f"{value}")
+            table.fail(f.name, f"expected a probability in [0, 1], got {value}")
     return section
 
 
 def load_noise_profile(name_or_path: str | Path) -> NoiseProfile:
-    """Load a shipped profile by name ("clean", "realistic", "harsh") or a TOML file by path."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = config_path(f"noise/{name_or_path}.toml")
-    doc = load_toml(path)
-    unknown = set(doc) - {"name", "imu", "keypoints"}
-    if unknown:
-        raise ValueError(f"{path}: unknown table(s) {sorted(unknown)}; expected [imu], "
-                         f"[keypoints] and name")
-    return NoiseProfile(
-        name=str(doc.get("name", path.stem)),
-        imu=_section(ImuNoise, doc.get("imu", {}), f"{path} [imu]"),
-        keypoints=_section(KeypointNoise, doc.get("keypoints", {}), f"{path} [keypoints]"),
-    )
+    """Load a shipped profile by name (see :func:`available_noise_profiles`) or a TOML file
+    by path. ConfigError naming the file, the table and the key for an unknown key, a wrong
+    kind or a value out of range."""
+    path = shipped_config("noise", name_or_path, "noise profile")
+    top = load_config(path)
+    name = top.get("name", str, path.stem)
+    top.expect("imu", "keypoints")
+    top.finish()
+    imu = _section(ImuNoise, top.table("imu", {}))
+    keypoints = _section(KeypointNoise, top.table("keypoints", {}))
+    return NoiseProfile(name=name, imu=imu, keypoints=keypoints)

@@ -26,10 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fgposer.body import Skeleton, forward_kinematics
+from fgposer.body import JOINT_NAMES, Skeleton, forward_kinematics
 from fgposer.body.anthropometry import ASSUMED, RATIOS
-from fgposer.config import load_toml
-from fgposer.geometry import exp_so3, log_so3
+from fgposer.body.kinematics import lowest_point
+from fgposer.config import load_config
+from fgposer.errors import FgposerError
+from fgposer.geometry import angle_between, exp_so3, log_so3
 from fgposer.io.bvh import BvhMotion
 from fgposer.sim.motion import Motion
 
@@ -88,9 +90,9 @@ def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None) -> di
     used, mapping = set(), {}
     for joint, name in overrides.items():
         if joint not in Skeleton.from_height(1.75).joint_names:
-            raise ValueError(f"joint mapping: {joint!r} is not one of our joints")
+            raise FgposerError(f"joint mapping: {joint!r} is not one of our joints")
         if name not in bvh.joint_names:
-            raise ValueError(f"joint mapping: {joint} = {name!r}: no such joint in "
+            raise FgposerError(f"joint mapping: {joint} = {name!r}: no such joint in "
                              f"{bvh.source}")
         mapping[joint] = name
         used.add(name)
@@ -106,18 +108,22 @@ def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None) -> di
     missing = [j for j in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle",
                            "r_ankle") if j not in mapping]
     if missing:
-        raise ValueError(f"{bvh.source}: found no BVH joint for {missing}; give a mapping "
+        raise FgposerError(f"{bvh.source}: found no BVH joint for {missing}; give a mapping "
                          f"file ([joints] {missing[0]} = \"TheirName\")")
     return mapping
 
 
 def load_mapping(path: str | Path) -> dict[str, str]:
-    """Read a mapping override: TOML ``[joints]`` table of our name = BVH name."""
-    doc = load_toml(path)
-    joints = doc.get("joints")
-    if not isinstance(joints, dict) or not all(isinstance(v, str) for v in joints.values()):
-        raise ValueError(f"{path}: expected a [joints] table of our_joint = \"BvhJoint\"")
-    return dict(joints)
+    """Read a mapping override: TOML ``[joints]`` table of our joint name = BVH joint name,
+    in the file's order. ConfigError naming the file and the key for anything else: another
+    table or key, a key that is not one of our joints, a value that is not a string."""
+    top = load_config(path)
+    joints = top.table("joints")
+    top.finish()
+    names = {joint: joints.get(joint, str, None, expected='a BVH joint name ("TheirName")')
+             for joint in JOINT_NAMES}
+    joints.finish()
+    return {joint: names[joint] for joint in joints.keys()}
 
 
 # --------------------------------------------------------------------------- the body
@@ -303,8 +309,7 @@ def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: flo
     pose = motion.pose
     err = np.linalg.norm(pose.p_world_joint[:, joints] - _apply(motion.meta, p_target), axis=-1)
     R_lev = _apply_rot(motion.meta, R_target)
-    rot = np.linalg.norm(log_so3(np.swapaxes(R_lev, -1, -2) @ pose.R_world_joint[:, bones]),
-                         axis=-1)
+    rot = angle_between(R_lev, pose.R_world_joint[:, bones])
     report = RetargetReport(
         name=bvh.name, frames=F, height_m=skel.height_m,
         joint_error_cm_mean=float(100 * err.mean()),
@@ -339,9 +344,7 @@ def level_on_floor(motion: Motion, contact_quantile: float = 0.3
     """
     lows, speeds = [], []
     for side in ("l", "r"):
-        sole = motion.sole_points_world(side)
-        k = np.argmin(sole[..., 2], axis=1)
-        low = sole[np.arange(motion.n_frames), k]
+        _, low = lowest_point(motion.sole_points_world(side))
         lows.append(low)
         v = np.gradient(low, axis=0) * motion.rate_hz
         speeds.append(np.linalg.norm(v[:, :2], axis=1))

@@ -19,6 +19,7 @@ from fgposer.sim.imu import ImuSimTruth, simulate_imus
 from fgposer.sim.keypoints import KeypointSimTruth, simulate_keypoints
 from fgposer.sim.motion import Motion
 from fgposer.sim.noise import NoiseProfile
+from fgposer.timing import sample_rate_hz
 
 SIM_TRUTH_FILE = "sim_truth.npz"
 
@@ -101,8 +102,7 @@ def summarize(directory: str | Path) -> dict:
     imus = {}
     for name, imu in rec.imus.items():
         imus[name] = {"segment": imu.segment, "samples": int(imu.t_s.size),
-                      "rate_hz": float(1.0 / np.median(np.diff(imu.t_s)))
-                      if imu.t_s.size > 1 else None}
+                      "rate_hz": sample_rate_hz(imu.t_s, fallback=None)}
     cameras = {}
     for name, cam in rec.cameras.items():
         entry = {"size_px": [cam.width_px, cam.height_px], "fx_px": cam.fx,
@@ -112,8 +112,7 @@ def summarize(directory: str | Path) -> dict:
             detected = track.conf > 0
             entry.update({
                 "layout": track.layout, "frames": int(track.t_s.size),
-                "rate_hz": float(1.0 / np.median(np.diff(track.t_s)))
-                if track.t_s.size > 1 else None,
+                "rate_hz": sample_rate_hz(track.t_s, fallback=None),
                 "detection_rate": float(detected.mean()),
                 "frames_without_person": float((~detected.any(axis=1)).mean()),
                 "mean_conf_detected": float(track.conf[detected].mean())

@@ -15,8 +15,9 @@ Meyns, P. et al. (2013), "How to measure arm swing in gait", Gait Posture 38(4):
 rounded readings of the plotted means, accurate to a few degrees.
 
 The motion starts with a T-pose hold (IMU calibration), lowers the arms, stamps the right foot
-once (camera-IMU synchronisation, as the paper does), then walks a straight line, a circle or
-a figure-eight. ``Motion.events`` holds "tpose_end" and "stamp" (impact time).
+once (camera-IMU synchronisation, as the paper does; the stamp is
+``fgposer.sim.protocol.add_foot_stamp``), then walks a straight line, a circle or a
+figure-eight. ``Motion.events`` holds "tpose_end" and "stamp" (impact time).
 """
 
 from __future__ import annotations
@@ -27,8 +28,11 @@ import numpy as np
 from scipy.signal import butter, filtfilt
 
 from fgposer.body import Skeleton, forward_kinematics
+from fgposer.body.kinematics import lowest_point
+from fgposer.errors import FgposerError
 from fgposer.geometry import exp_so3, log_so3
-from fgposer.sim.motion import Motion
+from fgposer.sim.motion import Motion, smootherstep
+from fgposer.sim.protocol import add_foot_stamp
 
 # (gait-cycle %, degrees); positive = the DoF's named motion (skeleton.py conventions)
 GAIT_TABLES: dict[str, tuple[tuple[float, float], ...]] = {
@@ -80,12 +84,6 @@ def _periodic_fourier(table: tuple[tuple[float, float], ...], harmonics: int = _
 _CURVES = {name: _periodic_fourier(table) for name, table in GAIT_TABLES.items()}
 
 
-def _smootherstep(x: np.ndarray) -> np.ndarray:
-    """0 -> 1 with zero first and second derivatives at both ends (C2 blends)."""
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
-
-
 @dataclass(frozen=True)
 class WalkParams:
     """Parameters of the procedural walk.
@@ -109,15 +107,15 @@ class WalkParams:
 
     def __post_init__(self) -> None:
         if self.path not in ("straight", "circle", "figure8"):
-            raise ValueError(f"path: expected 'straight', 'circle' or 'figure8', got "
+            raise FgposerError(f"path: expected 'straight', 'circle' or 'figure8', got "
                              f"{self.path!r}")
         for name in ("speed_m_s", "radius_m", "duration_s", "rate_hz", "tpose_s"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected a positive number, got {getattr(self, name)}")
+                raise FgposerError(f"{name}: expected a positive number, got {getattr(self, name)}")
         if self.step_length_m is not None and not 0.2 <= self.step_length_m <= 1.2:
-            raise ValueError(f"step_length_m: expected 0.2-1.2 m, got {self.step_length_m}")
+            raise FgposerError(f"step_length_m: expected 0.2-1.2 m, got {self.step_length_m}")
         if self.duration_s < self.tpose_s + 4.0:
-            raise ValueError(f"duration_s: expected at least tpose_s + 4 s (hold, arms down, "
+            raise FgposerError(f"duration_s: expected at least tpose_s + 4 s (hold, arms down, "
                              f"stamp, first steps), got {self.duration_s}")
 
 
@@ -134,21 +132,6 @@ def _shoulder_components(skel: Skeleton, side: str, swing: np.ndarray) -> np.nda
     hang = exp_so3(np.array([np.deg2rad(ARM_HANG_DEG) * lateral, 0.0, 0.0]))
     flex = exp_so3(swing[:, None] * np.array([0.0, -1.0, 0.0]))  # forward about -y
     return log_so3(flex @ hang) @ A  # A is a signed permutation: its inverse is A^T
-
-
-STAMP_LIFT_S, STAMP_DROP_S = 0.25, 0.15
-
-
-def add_foot_stamp(skel: Skeleton, q: np.ndarray, t: np.ndarray, t_lift: float) -> float:
-    """Add a right-foot stamp to joint angles q (F, D) at times t (F,): hip and knee flex with
-    the foot kept level (toes neither lead nor drag) from t_lift, then a fast drop onto the
-    flat foot. Returns the impact time (s)."""
-    lift = (_smootherstep((t - t_lift) / STAMP_LIFT_S)
-            * (1.0 - _smootherstep((t - t_lift - STAMP_LIFT_S) / STAMP_DROP_S)))
-    q[:, skel.dof_index("r_hip_flexion")] += lift * np.deg2rad(35)
-    q[:, skel.dof_index("r_knee_flexion")] += lift * np.deg2rad(60)
-    q[:, skel.dof_index("r_ankle_dorsiflexion")] += lift * np.deg2rad(25)
-    return t_lift + STAMP_LIFT_S + STAMP_DROP_S
 
 
 def _swing_bump(phase: np.ndarray) -> np.ndarray:
@@ -168,14 +151,14 @@ def _joint_angles(skel: Skeleton, t: np.ndarray, p: WalkParams, amp: float, cade
     t_arms = p.tpose_s  # arms come down over 0.8 s
     t_lift, t_impact = p.tpose_s + 1.2, p.tpose_s + 1.6  # right foot lifts, then stamps
     t_walk = p.tpose_s + 2.4
-    arms = _smootherstep((t - t_arms) / 0.8)
+    arms = smootherstep((t - t_arms) / 0.8)
     add_foot_stamp(skel, q, t, t_lift)
     # Gait initiation: from standing, lift the right foot into its mid-swing pose (0.5 s,
     # the left leg upright beside it), then run the cycle from there with the cadence rising
     # from zero to full over GAIT_RAMP_S: a slow first step, no sliding double support.
-    gait = _smootherstep((t - (t_walk - 0.5)) / 0.5)
+    gait = smootherstep((t - (t_walk - 0.5)) / 0.5)
     dt = np.diff(t, prepend=t[0])
-    rate = cadence_hz * _smootherstep((t - t_walk) / GAIT_RAMP_S)
+    rate = cadence_hz * smootherstep((t - t_walk) / GAIT_RAMP_S)
     phase_r = GAIT_START_PHASE + np.cumsum(rate * dt)  # strides, right heel strike at 0
 
 
@@ -229,7 +212,7 @@ def _flatten_stance_feet(skel: Skeleton, q: np.ndarray, phases: dict[str, np.nda
         foot_x = pose.R_world_joint[:, skel.joint_index(f"{side}_ankle"), :, 0]
         pitch = np.arctan2(foot_x[:, 2], np.hypot(foot_x[:, 0], foot_x[:, 1]))
         cycle = np.mod(phase, 1.0)
-        window = _smootherstep((cycle - 0.04) / 0.08) * (1.0 - _smootherstep((cycle - 0.36) / 0.1))
+        window = smootherstep((cycle - 0.04) / 0.08) * (1.0 - smootherstep((cycle - 0.36) / 0.1))
         q[:, skel.dof_index(f"{side}_ankle_dorsiflexion")] -= gait * window * pitch
 
 
@@ -259,7 +242,7 @@ def _anchor_root(skel: Skeleton, R_pelvis_local: np.ndarray, q: np.ndarray,
     T0[:, :3, :3] = R_pelvis_local
     # sole points relative to the root, before the heading turn (one batched FK)
     rel = forward_kinematics(skel, T0, q).points_world(segments, offsets)  # (F, 6, 3)
-    anchor = np.argmin(rel[:, :, 2], axis=1)
+    anchor, _ = lowest_point(rel)
     heading = np.empty(F)
     position = np.zeros((F, 3))
     distance = 0.0
@@ -315,7 +298,7 @@ def _lock_feet(skel: Skeleton, T: np.ndarray, q: np.ndarray, rate_hz: float,
         for side, (segments, offsets, dofs, on_floor) in sides.items():
             lock, h = locked[side], hold[side]
             h[:] = np.where(on_floor[f], 1.0, np.maximum(h - fade, 0.0))
-            w = _smootherstep(h)
+            w = smootherstep(h)
             lock[w <= 0.0] = np.nan
             held = w > 0.0
             if not held.any():
@@ -365,7 +348,7 @@ def _min_toe_clearance(skel: Skeleton, amp: float, clearance_rad: float) -> floa
     lowest = []
     for side, shift in (("r", 0.0), ("l", 0.5)):
         swing = (np.mod(phase + shift, 1.0) > 0.7) & (np.mod(phase + shift, 1.0) < 0.9)
-        z = pose.points_world(*skel.sole_points(side))[..., 2].min(axis=-1)
+        z = pose.lowest_sole_point(side)[1][..., 2]
         lowest.append(z[swing & (phase >= 3.0)].min())
     return float(min(lowest))
 
@@ -399,7 +382,7 @@ def make_walk(params: WalkParams | None = None, skeleton: Skeleton | None = None
 
     def hip_amplitude(bump: float) -> float:
         if not _stride_length(skel, 0.3, bump) < 2 * step < _stride_length(skel, 1.6, bump):
-            raise ValueError(f"step_length_m: {step:.2f} m is out of reach for a "
+            raise FgposerError(f"step_length_m: {step:.2f} m is out of reach for a "
                              f"{skel.height_m:.2f} m subject (hip swing 0.3-1.6x normative)")
         return _bisect(lambda a: _stride_length(skel, a, bump), 2 * step, 0.3, 1.6)
 

@@ -1,0 +1,53 @@
+"""The cost terms, in order: the one list everything that enumerates terms reads.
+
+The order is the order of the factors in each frame's graph, of the cost columns in
+``frames.csv`` and of the plots in the timeline. To add a term, write its module with a
+``TERM`` (``fgposer.factors.term``), give it a weights dataclass, and add it here
+(``docs/extending.md``).
+"""
+
+from __future__ import annotations
+
+from fgposer.factors import (
+    anchor,
+    contact,
+    floor,
+    imu_acceleration,
+    imu_orientation,
+    joint_limits,
+    keypoints,
+    smoothness,
+    stationary_contact,
+)
+from fgposer.factors.term import Term
+
+TERMS: tuple[Term, ...] = (
+    imu_orientation.TERM,
+    joint_limits.TERM,
+    keypoints.TERM,
+    contact.TERM,
+    smoothness.TERM,
+    imu_acceleration.TERM,
+    stationary_contact.TERM,
+    floor.TERM,
+    anchor.TERM,
+)
+TERM_NAMES: tuple[str, ...] = tuple(term.name for term in TERMS)
+
+
+def terms() -> tuple[Term, ...]:
+    """The terms, in order (read at call time: a plug-in may extend ``TERMS``)."""
+    return TERMS
+
+
+def names() -> tuple[str, ...]:
+    """The terms' names, in order."""
+    return tuple(t.name for t in TERMS)
+
+
+def term(name: str) -> Term:
+    """The term called ``name``; KeyError listing the terms otherwise."""
+    for t in TERMS:
+        if t.name == name:
+            return t
+    raise KeyError(f"no cost term {name!r}; the terms are {', '.join(names())}")

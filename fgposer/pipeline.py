@@ -1,0 +1,113 @@
+"""The jobs the commands, the benchmark, the demo and the tools share: load a motion to
+simulate, calibrate once and run each method, write the outputs whole.
+
+The CLI only parses arguments and prints; what it runs is here.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from fgposer.body import Skeleton
+from fgposer.errors import OutputExistsError
+from fgposer.estimator.calibration import Calibration
+from fgposer.estimator.methods import MethodConfig
+from fgposer.estimator.results import write_estimate
+from fgposer.estimator.run import Estimate, Estimator
+from fgposer.io.atomic import staged_directory
+from fgposer.recording import Recording
+
+RUN_MARKER = "frames.csv"  # what every run output holds (and a folder of other files does not)
+COMPARE_MARKER = "timeline.rrd"
+
+
+def load_motion(source: str = "walk", mapping: str | os.PathLike | None = None,
+                walk=None, unit_m: float | None = None):
+    """A motion to simulate: the procedural walk (``source = "walk"``, ``walk`` its
+    ``WalkParams``) or a BVH file retargeted to our skeleton, with the calibration protocol
+    (the still hold, the foot stamp) in front. Returns (motion, retarget report or None)."""
+    from fgposer.io.bvh import read_bvh
+    from fgposer.sim.protocol import prepend_tpose
+    from fgposer.sim.retarget import load_mapping, retarget
+    from fgposer.sim.walk import WalkParams, make_walk
+
+    if source == "walk":
+        return make_walk(walk or WalkParams()), None
+    bvh = read_bvh(source, unit_m=unit_m, drop_lead_in=True)
+    motion, report = retarget(bvh, load_mapping(mapping) if mapping else None)
+    return prepend_tpose(motion), report
+
+
+def estimate_methods(
+    rec: Recording,
+    methods: Sequence[MethodConfig],
+    skeleton: Skeleton | None = None,
+    calibration: Calibration | None = None,
+    *,
+    clock_offset_s: float | None = None,
+    reference: str | None = None,
+    pose: str | None = None,
+    heading_axis: str | None = None,
+    progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
+    on_calibrated: Callable[[Calibration], None] | None = None,
+) -> tuple[list[Estimate], Calibration]:
+    """Calibrate once (unless ``calibration`` is given) and run every method on ``rec``.
+
+    ``progress(method name)`` gives each run's progress callback; ``on_calibrated`` is told
+    the calibration before the first run (to print it). Returns the estimates, in order, and
+    the calibration they share.
+    """
+    estimates = []
+    for method in methods:
+        estimator = Estimator(rec, method, skeleton, calibration, clock_offset_s,
+                              reference=reference, pose=pose, heading_axis=heading_axis)
+        if calibration is None and on_calibrated is not None:
+            on_calibrated(estimator.calibration)
+        calibration = estimator.calibration
+        estimates.append(estimator.run(progress(method.name) if progress else None))
+    return estimates, calibration
+
+
+def write_run(out: str | os.PathLike, rec: Recording, est: Estimate,
+              timeline: bool = True) -> dict:
+    """One method's outputs (poses, frames.csv, calibration.json, metrics.json, and
+    timeline.rrd unless ``timeline`` is False) written whole to ``out``, replacing an earlier
+    run there. Returns the metrics document."""
+    from fgposer import viz
+
+    with staged_directory(out, RUN_MARKER, "an fgposer run output") as stage:
+        doc = write_estimate(est, rec, stage)
+        if timeline:
+            viz.write_timeline(stage / "timeline.rrd", rec, [est])
+    return doc
+
+
+def write_comparison(out: str | os.PathLike, rec: Recording, estimates: Sequence[Estimate],
+                     extras: Callable[[Path], None] | None = None,
+                     what: str = "an fgposer compare output") -> list[dict]:
+    """Several methods' outputs, one folder each (``out/<method>/``), and one timeline with
+    them side by side (``out/timeline.rrd``), written whole. ``extras(stage)`` may add files
+    (the demo's recording). Returns each method's metrics."""
+    from fgposer import viz
+
+    with staged_directory(out, COMPARE_MARKER, what) as stage:
+        if extras is not None:
+            extras(stage)
+        docs = [write_estimate(est, rec, stage / est.method) for est in estimates]
+        viz.write_timeline(stage / "timeline.rrd", rec, list(estimates))
+    return docs
+
+
+def check_output(path: str | os.PathLike, marker: str, what: str) -> None:
+    """Refuse, before any work, an output folder that holds other files than an earlier
+    output of this kind (``staged_directory`` would refuse it only at the end)."""
+    out = Path(path)
+    if out.exists() and not (out / marker).exists() and (not out.is_dir()
+                                                         or any(out.iterdir())):
+        raise OutputExistsError(f"{out}: exists and is not {what}; expected a new or empty "
+                              f"folder (nothing is written over other files)")
+
+
+__all__ = ["check_output", "estimate_methods", "load_motion", "write_comparison", "write_run"]

@@ -319,21 +319,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    from fgposer.detect.blazepose import BlazePose
-    from fgposer.detect.movenet import MoveNet
-    from fgposer.detect.video import detect_video
+    from fgposer.detect import detect_video, make_detector
     from fgposer.io.openpose import write_openpose_json
     from fgposer.recording import Recording, Subject, save_recording
     from fgposer.timing import sample_rate_hz
 
-    kind, _, variant = args.model.partition("-")
-    if kind == "movenet":
-        detector = MoveNet(variant or "lightning", models_dir=args.models_dir)
-    elif kind == "blazepose":
-        detector = BlazePose(variant or "full", models_dir=args.models_dir)
-    else:
-        raise FgposerError(f"--model: expected movenet-lightning, movenet-thunder, "
-                         f"blazepose-full or blazepose-lite, got {args.model!r}")
+    detector = make_detector(args.model, args.models_dir)
     track = detect_video(args.video, detector, progress=_progress(f"detect {args.model}"),
                          max_frames=args.max_frames)
     out = Path(args.output)
@@ -455,6 +446,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     everything = {}
     for n in counts:
         seqs = suite(args.data, quick=args.quick, cameras=n, seed=args.seed)
+        if all(s.motion.startswith("walk:") for s in seqs):
+            print(f"warning: no CMU clips in {Path(args.data) / 'bvh'}: the bench runs the "
+                  f"procedural walks only (pass --data DIR with a bvh/ folder)",
+                  file=sys.stderr)
         if args.config:
             seqs = [replace(s, weights=args.config) for s in seqs]
         result = run_suite(seqs, out / "cache", jobs=args.jobs,
@@ -598,8 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     detect = sub.add_parser("detect", help="2D keypoints from a video (ONNX models)")
     detect.add_argument("video", metavar="VIDEO")
     detect.add_argument("--model", default="movenet-lightning",
-                        help="movenet-lightning (default), movenet-thunder, blazepose-full, "
-                             "blazepose-lite")
+                        help="movenet-lightning (default), movenet-thunder, blazepose-full "
+                             "or blazepose-lite (fgposer.detect.DETECTORS)")
     detect.add_argument("--models-dir", metavar="DIR",
                         help="where the .onnx files are (default $FGPOSER_MODELS, then "
                              "../shared/models; tools/build_models.md says how to build them)")

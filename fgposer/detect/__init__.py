@@ -6,4 +6,23 @@ from fgposer.detect.models import find_models_dir, model_path
 from fgposer.detect.movenet import MoveNet
 from fgposer.detect.video import detect_video
 
-__all__ = ["BlazePose", "MoveNet", "detect_video", "find_models_dir", "model_path"]
+# the detectors `fgposer detect --model` offers: name -> factory(models_dir)
+DETECTORS = {
+    "movenet-lightning": lambda models_dir=None: MoveNet("lightning", models_dir=models_dir),
+    "movenet-thunder": lambda models_dir=None: MoveNet("thunder", models_dir=models_dir),
+    "blazepose-full": lambda models_dir=None: BlazePose("full", models_dir=models_dir),
+    "blazepose-lite": lambda models_dir=None: BlazePose("lite", models_dir=models_dir),
+}
+
+
+def make_detector(name: str, models_dir=None):
+    """The detector called ``name`` (:data:`DETECTORS`); FgposerError listing them else."""
+    from fgposer.errors import FgposerError
+
+    if name not in DETECTORS:
+        raise FgposerError(f"--model {name!r}: expected one of {', '.join(DETECTORS)}")
+    return DETECTORS[name](models_dir)
+
+
+__all__ = ["DETECTORS", "BlazePose", "MoveNet", "detect_video", "find_models_dir",
+           "make_detector", "model_path"]

@@ -306,6 +306,60 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_live(args: argparse.Namespace) -> int:
+    import resource
+    import time
+
+    from fgposer import pipeline
+    from fgposer.estimator.methods import load_method
+    from fgposer.live.replay import online_estimator_for, replay
+    from fgposer.recording import load_recording
+
+    if args.replay is None:
+        raise FgposerError("live: expected a source; this version replays a recording "
+                           "(--replay REC)")
+    if args.speed is not None and not args.speed > 0:
+        raise FgposerError(f"--speed {args.speed}: expected a positive factor (1 = real time)")
+    rec = load_recording(args.replay)
+    method = load_method(args.method, lag=args.lag)
+    if args.output:
+        pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
+    def on_state(state, message) -> None:
+        print(f"live: {state.value}: {message}", file=sys.stderr)
+
+    online = online_estimator_for(rec, method, clock_offset_s=_clock_offset_s(args),
+                                  on_state=on_state)
+    print(f"live: {online.state.value}: {online.message}", file=sys.stderr)
+    wall, cpu = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
+    poses = replay(rec, online, speed=args.speed)
+    wall = time.perf_counter() - wall
+    used = resource.getrusage(resource.RUSAGE_SELF)
+    cpu_s = (used.ru_utime - cpu.ru_utime) + (used.ru_stime - cpu.ru_stime)
+    online_poses = [p for p in poses if p.kind == "online"]
+    latency = [p.latency_ms for p in online_poses
+               if p.latency_ms is not None and not p.catch_up]
+    report = {
+        "frames": len(online_poses),
+        "dropped_frames": 0,  # every frame is estimated, late ones flagged, none skipped
+        "catch_up_frames": sum(p.catch_up for p in online_poses),  # before the calibration
+        "late_samples": online.late_samples,
+        "latency_ms_median": float(np.median(latency)) if latency else None,
+        "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
+        "cpu_percent": 100.0 * cpu_s / wall if wall > 0 else None,
+        "wall_s": wall, "speed": args.speed,
+    }
+    print(f"live: {report['frames']} frames in {wall:.1f} s"
+          + (f", latency {report['latency_ms_median']:.1f} ms median, "
+             f"{report['latency_ms_p95']:.1f} ms p95" if latency and args.speed else "")
+          + f", CPU {report['cpu_percent']:.0f}%")
+    if args.report:
+        Path(args.report).write_text(json.dumps(report, indent=2))
+    if args.output:
+        pipeline.write_run(args.output, rec, online.to_estimate(), timeline=not args.no_rrd)
+        print(f"wrote {args.output}")
+    return 0
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
     from fgposer import viz
 
@@ -585,6 +639,23 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("-o", "--output", required=True, metavar="OUT")
     compare.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
     compare.set_defaults(func=_cmd_compare)
+
+    live = sub.add_parser("live", help="estimate a stream as it comes (a replayed recording)",
+                          description="The streaming estimator: samples are pushed as they "
+                                      "arrive, the calibration runs on the buffered start "
+                                      "(waiting for the hold, then the stamp), then each "
+                                      "frame is estimated as soon as it is ready.")
+    live.add_argument("--replay", metavar="REC", help="play a recording as the stream")
+    live.add_argument("--speed", type=float, metavar="X",
+                      help="replay at X times real time (default: as fast as possible)")
+    live.add_argument("--method", default="fixed-lag")
+    live.add_argument("--lag", type=int, metavar="L")
+    live.add_argument("--clock-offset-ms", type=float, metavar="MS")
+    live.add_argument("-o", "--output", metavar="OUT", help="write what run writes, at the end")
+    live.add_argument("--no-rrd", action="store_true", help="with -o: no timeline.rrd")
+    live.add_argument("--report", metavar="FILE.json",
+                      help="frames, dropped frames, latency (median, p95), CPU use")
+    live.set_defaults(func=_cmd_live)
 
     view = sub.add_parser("view", help="open a saved timeline in the rerun viewer")
     view.add_argument("path", metavar="OUT", help="an output folder or a .rrd file")

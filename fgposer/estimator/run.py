@@ -127,6 +127,17 @@ class Estimator:
         t = self.meas.t_s
         self.dt_s = sample_period(t, fallback=1.0 / 60.0)
 
+    @classmethod
+    def from_measurements(cls, method: MethodConfig, skeleton: Skeleton,
+                          calibration: Calibration, meas, cameras: dict, dt_s: float,
+                          rec: Recording | None = None) -> Estimator:
+        """An estimator over measurements that may still grow (the live estimator appends
+        frames to ``meas`` before each ``step``)."""
+        self = cls.__new__(cls)
+        self.rec, self.method, self.skeleton = rec, method, skeleton
+        self.calibration, self.meas, self.cameras, self.dt_s = calibration, meas, cameras, dt_s
+        return self
+
     # ------------------------------------------------------------------ stepwise
 
     def _new_backend(self) -> Backend:

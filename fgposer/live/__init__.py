@@ -1,0 +1,1 @@
+"""Live: streaming estimation, sources and outputs."""

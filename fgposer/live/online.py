@@ -1,0 +1,498 @@
+"""The streaming estimator: push samples as they arrive, poll for the poses that are ready.
+
+:class:`OnlineEstimator` buffers every IMU sample and keypoint frame, calibrates on the
+buffered start of the stream as a visible state machine (:class:`LiveState`), then estimates
+each frame as soon as every IMU has a sample past it (or has been silent for ``max_wait_s``,
+and is then missing for that frame):
+
+1. ``waiting_for_hold``: the subject should stand still in the calibration pose;
+2. ``hold_found``: a still hold has been seen and has ended;
+3. ``waiting_for_stamp``: with a camera and foot IMUs, the stream runs on for the stamp
+   search after the hold (``fgposer.estimator.sync.STAMP_SEARCH_S``); skipped otherwise;
+4. ``running``: calibrated (``fgposer.estimator.calibration.calibrate`` on the buffer), every
+   frame since the start is estimated in order, then each new one as it becomes ready.
+
+Per frame, the measurements are exactly what ``build_measurements`` gives on the whole take
+(the same interpolation of the same samples), and the frame is solved by the same
+``Estimator.step``: a replay gives the online poses of ``Estimator.run`` with the same
+calibration (tests/test_live.py). Samples older than their stream's last one are dropped and
+counted (``late_samples``), never fatal.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fgposer.body import Skeleton
+from fgposer.camera import Camera
+from fgposer.errors import FgposerError
+from fgposer.estimator.calibration import Calibration, calibrate, tpose_hold
+from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, Measurements, _sample
+from fgposer.estimator.methods import MethodConfig
+from fgposer.estimator.run import Estimator
+from fgposer.estimator.sync import MAX_LAG_S, STAMP_SEARCH_S, SYNC_WINDOW_S
+from fgposer.geometry import quat_wxyz_to_matrix
+from fgposer.imu import nominal_sensor_position
+from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject
+
+HOLD_END_MARGIN_S = 0.5  # a hold counts as over once the stream runs this long past it
+HOLD_CHECK_EVERY_S = 0.5  # look for the hold at most this often (stream time)
+# after the hold, the stamp search and the sync's window must be in the buffer
+STAMP_TAIL_S = STAMP_SEARCH_S + MAX_LAG_S + SYNC_WINDOW_S[1] + 0.5
+
+
+class LiveState(enum.StrEnum):
+    WAITING_FOR_HOLD = "waiting_for_hold"
+    HOLD_FOUND = "hold_found"
+    WAITING_FOR_STAMP = "waiting_for_stamp"
+    RUNNING = "running"
+
+
+@dataclass(frozen=True, eq=False)
+class LivePose:
+    """A pose that is ready: ``kind`` "online" (the frame's estimate as it arrived) or
+    "smoothed" (after the window); T (4, 4) T_world_pelvis, q (D,) rad; flags the frame's
+    ``Flag`` bits (online only); latency_ms from the frame's last sample's arrival (push)
+    to the pose being ready (None for a replay that pushes faster than real time)."""
+
+    kind: str
+    frame: int
+    t_s: float
+    T: np.ndarray
+    q: np.ndarray
+    flags: int = 0
+    latency_ms: float | None = None
+    catch_up: bool = False  # estimated in the burst after the calibration, not live
+
+
+class _Growing:
+    """Rows appended one at a time into arrays that double (amortised O(1))."""
+
+    def __init__(self, shape: tuple[int, ...], fill: float = np.nan):
+        self.data = np.full((64,) + shape, fill)
+        self.n = 0
+        self.fill = fill
+
+    def append(self, row) -> None:
+        if self.n == len(self.data):
+            grown = np.full((2 * len(self.data),) + self.data.shape[1:], self.fill)
+            grown[: self.n] = self.data
+            self.data = grown
+        self.data[self.n] = row
+        self.n += 1
+
+    def view(self) -> np.ndarray:
+        return self.data[: self.n]
+
+
+class _LiveMeasurements:
+    """The estimator's per-frame measurements, growing frame by frame (the attributes of
+    ``fgposer.estimator.measurements.Measurements``)."""
+
+    def __init__(self, sensors, imu_segments, imu_offsets, segment_names, has_acc, layouts,
+                 n_keypoints):
+        self.sensors = sensors
+        self.imu_segments = imu_segments
+        self.imu_offsets = imu_offsets
+        self.segment_names = segment_names
+        self.has_acc = has_acc
+        self.layout = layouts
+        N = len(sensors)
+        self._t = _Growing(())
+        self._R = _Growing((N, 3, 3))
+        self._acc = _Growing((N, 3))
+        self._kp = {c: (_Growing((k, 2)), _Growing((k,), 0.0)) for c, k in n_keypoints.items()}
+
+    def append(self, t_s: float, R_wb, acc, keypoints) -> None:
+        self._t.append(t_s)
+        self._R.append(R_wb)
+        self._acc.append(acc)
+        for camera, (uv, conf) in keypoints.items():
+            self._kp[camera][0].append(uv)
+            self._kp[camera][1].append(conf)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return self._t.view()
+
+    @property
+    def n_frames(self) -> int:
+        return self._t.n
+
+    @property
+    def R_world_bone(self) -> np.ndarray:
+        return self._R.data
+
+    @property
+    def acc_world(self) -> np.ndarray:
+        return self._acc.data
+
+    @property
+    def keypoints(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return {c: (uv.data, conf.data) for c, (uv, conf) in self._kp.items()}
+
+    def foot_sensor(self, side: str) -> int | None:
+        return Measurements.foot_sensor(self, side)
+
+
+@dataclass
+class _ImuBuffer:
+    segment: str
+    t: _Growing = field(default_factory=lambda: _Growing(()))
+    quat: _Growing = field(default_factory=lambda: _Growing((4,)))
+    acc: _Growing | None = None
+    arrival: _Growing = field(default_factory=lambda: _Growing(()))  # wall time of each sample
+
+
+class OnlineEstimator:
+    """Push samples, poll poses (module docstring).
+
+    Args:
+        method: the method (``fgposer.estimator.methods.load_method``).
+        subject: the subject (its height scales the body model).
+        sensors: sensor name -> segment (as in a Recording).
+        cameras: camera name -> calibrated camera; layouts: camera -> keypoint layout.
+        clock_offset_s, pose, heading_axis, reference: as for ``calibrate``.
+        meta: the recording's meta, if any (e.g. a replay's hold and stamp events).
+        max_wait_s: a sensor silent for this long (stream time) past a frame is missing for it.
+        on_state: called with (state, message) at every change of state (to tell the user
+            what to do: hold still, stamp a foot).
+    """
+
+    def __init__(self, method: MethodConfig, subject: Subject, sensors: dict[str, str],
+                 cameras: dict[str, Camera] | None = None, layouts: dict[str, str] | None = None,
+                 *, skeleton: Skeleton | None = None, clock_offset_s: float | None = None,
+                 pose: str | None = None, heading_axis: str | None = None,
+                 reference: str | None = None, meta: dict | None = None,
+                 max_wait_s: float = 0.1, on_state=None):
+        if not sensors:
+            raise FgposerError("live: expected at least one IMU sensor")
+        self.method = method
+        self.subject = subject
+        self.skeleton = skeleton or Skeleton.from_height(subject.height_m)
+        self.cameras = dict(cameras or {})
+        self.layouts = dict(layouts or {})
+        missing = set(self.cameras) - set(self.layouts)
+        if missing:
+            raise FgposerError(f"live: no keypoint layout for camera(s) {sorted(missing)}")
+        self._imu = {name: _ImuBuffer(segment) for name, segment in sensors.items()}
+        self._kp: dict[str, tuple[_Growing, _Growing, _Growing]] = {}
+        self._options = dict(clock_offset_s=clock_offset_s, pose=pose,
+                             heading_axis=heading_axis, reference=reference)
+        self.meta = dict(meta or {})
+        self.max_wait_s = max_wait_s
+        self._on_state = on_state
+        self.state = LiveState.WAITING_FOR_HOLD
+        self.message = "stand still in the calibration pose (T-pose or N-pose)"
+        self.state_changes: list[tuple[LiveState, float, str]] = []
+        self.hold_window_s: tuple[float, float] | None = None
+        self.calibration: Calibration | None = None
+        self.late_samples = 0
+        self._checked_at = -np.inf
+        self._estimator: Estimator | None = None
+        self._next_frame = 0
+        self._frame_arrival: list[float] = []
+        self._kp_arrival: dict[str, _Growing] = {}
+        self._running_from = None  # the first frame that arrived after the calibration
+        self._results: list = []  # every frame's FrameResult, for to_estimate()
+        self._settled: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    # ------------------------------------------------------------------ input
+
+    def push_imu(self, sensor: str, t_s: float, quat_wxyz, acc_m_s2=None) -> None:
+        """One IMU sample (t_s on the IMU clock; quat R_imuworld_sensor; acc the specific force
+        in the sensor frame, or None without accelerometer)."""
+        buf = self._imu.get(sensor)
+        if buf is None:
+            raise FgposerError(f"live: unknown sensor {sensor!r}; the sensors are "
+                               f"{', '.join(self._imu)}")
+        if buf.t.n and t_s <= buf.t.data[buf.t.n - 1]:
+            self.late_samples += 1
+            return
+        if acc_m_s2 is not None and buf.acc is None:
+            if buf.t.n:
+                self.late_samples += 1  # an accelerometer that appears mid-stream: ignored
+                return
+            buf.acc = _Growing((3,))
+        buf.t.append(float(t_s))
+        buf.quat.append(np.asarray(quat_wxyz, dtype=float))
+        if buf.acc is not None:
+            buf.acc.append(np.asarray(acc_m_s2 if acc_m_s2 is not None else np.nan,
+                                      dtype=float))
+        buf.arrival.append(time.perf_counter())
+
+    def push_keypoints(self, camera: str, t_s: float, uv_px, conf) -> None:
+        """One camera frame's detections of the subject (camera clock)."""
+        if camera not in self.cameras:
+            raise FgposerError(f"live: unknown camera {camera!r}; the cameras are "
+                               f"{', '.join(self.cameras) or 'none'}")
+        uv = np.asarray(uv_px, dtype=float)
+        if camera not in self._kp:
+            self._kp[camera] = (_Growing(()), _Growing(uv.shape), _Growing(uv.shape[:1], 0.0))
+        t, uvs, confs = self._kp[camera]
+        if t.n and t_s <= t.data[t.n - 1]:
+            self.late_samples += 1
+            return
+        t.append(float(t_s))
+        uvs.append(uv)
+        confs.append(np.asarray(conf, dtype=float))
+        if camera == self._frame_camera:
+            self._frame_arrival.append(time.perf_counter())
+        self._kp_arrival.setdefault(camera, _Growing(())).append(time.perf_counter())
+
+    # ------------------------------------------------------------------ output
+
+    def poll(self, final: bool = False) -> list[LivePose]:
+        """The poses that are ready now; ``final`` (the stream has ended) also estimates the
+        frames still waiting and settles the window."""
+        if self.state != LiveState.RUNNING and not self._calibrate(final):
+            return []
+        out: list[LivePose] = []
+        while self._frame_ready(self._next_frame, final):
+            out += self._step()
+        if final and self._estimator is not None:
+            for g, T, q in self._estimator.finish():
+                self._settled[g] = (T, q)
+                out.append(LivePose("smoothed", g, float(self._estimator.meas.t_s[g]), T, q))
+        return out
+
+    def to_estimate(self):
+        """Everything estimated so far as an ``Estimate`` (what ``run`` writes), the frames a
+        restart left without a smoothed value keeping the online one."""
+        from fgposer.estimator.run import Estimate
+
+        if self._estimator is None:
+            raise FgposerError(f"live: nothing was estimated ({self.state.value}: "
+                               f"{self.message})")
+        rs = self._results
+        F = len(rs)
+        T_on = np.array([r.T for r in rs]).reshape(F, 4, 4)
+        q_on = np.array([r.q for r in rs]).reshape(F, -1)
+        T_sm = q_sm = None
+        if self.method.temporal:
+            T_sm, q_sm = T_on.copy(), q_on.copy()
+            for g, (T, q) in self._settled.items():
+                if g < F:
+                    T_sm[g], q_sm[g] = T, q
+        costs = {t: np.array([r.costs.get(t, 0.0) for r in rs]) for t in (rs[0].costs if rs
+                                                                          else {})}
+        diagnostics = {}
+        for key in (rs[0].diagnostics if rs else {}):
+            diagnostics[key] = np.array([r.diagnostics[key] for r in rs])
+        m = self._estimator.meas
+        meas = Measurements(
+            t_s=m.t_s.copy(), sensors=m.sensors, imu_segments=m.imu_segments,
+            imu_offsets=m.imu_offsets, R_world_bone=m.R_world_bone[:F].copy(),
+            acc_world=m.acc_world[:F].copy(),
+            keypoints={c: (uv[:F].copy(), conf[:F].copy()) for c, (uv, conf)
+                       in m.keypoints.items()},
+            layout=dict(m.layout), segment_names=m.segment_names, has_acc=m.has_acc)
+        return Estimate(self.method.name, meas.t_s, T_on, q_on, T_sm, q_sm,
+                        np.array([r.flags for r in rs], dtype=np.int64), costs,
+                        np.array([r.solve_ms for r in rs]), self.calibration, self.skeleton,
+                        diagnostics, meas)
+
+    def finish(self) -> list[LivePose]:
+        """The end of the stream: every remaining frame, then the window's smoothed poses."""
+        return self.poll(final=True)
+
+    # ------------------------------------------------------------------ internals
+
+    @property
+    def _frame_camera(self) -> str | None:
+        return next(iter(self.cameras), None)
+
+    def _frame_times(self) -> np.ndarray:
+        camera = self._frame_camera
+        if camera is not None:
+            return self._kp[camera][0].view() if camera in self._kp else np.zeros(0)
+        return next(iter(self._imu.values())).t.view()
+
+    def buffered_recording(self) -> Recording:
+        """Everything pushed so far, as a Recording (what the calibration reads)."""
+        imus = {}
+        for name, buf in self._imu.items():
+            if buf.t.n == 0:
+                raise FgposerError(f"live: no sample from sensor {name!r} yet")
+            imus[name] = ImuStream(buf.segment, buf.t.view(), buf.quat.view(),
+                                   None if buf.acc is None else buf.acc.view())
+        keypoints = {}
+        for camera, (t, uv, conf) in self._kp.items():
+            from fgposer.body.keypoints import LAYOUTS
+
+            layout = LAYOUTS[self.layouts[camera]]
+            keypoints[camera] = KeypointTrack(layout.name, layout.names, t.view(), uv.view(),
+                                              conf.view())
+        cameras = {c: self.cameras[c] for c in keypoints}
+        return Recording("live", self.subject, imus, cameras, keypoints, meta=self.meta)
+
+    def _latest_s(self) -> float:
+        ends = [b.t.data[b.t.n - 1] for b in self._imu.values() if b.t.n]
+        return min(ends) if ends else -np.inf
+
+    def _calibrate(self, final: bool) -> bool:
+        """Advance the state machine; True once running."""
+        latest = self._latest_s()
+        if not np.isfinite(latest) or any(b.t.n == 0 for b in self._imu.values()):
+            return False
+        if self.state == LiveState.WAITING_FOR_HOLD:
+            if latest - self._checked_at < HOLD_CHECK_EVERY_S and not final:
+                return False
+            self._checked_at = latest
+            try:
+                window, _ = tpose_hold(self.buffered_recording(), 1.0,
+                                       self._options["clock_offset_s"] or 0.0)
+            except ValueError:
+                return False
+            if window[1] > latest - HOLD_END_MARGIN_S and not final:
+                return False  # still holding
+            self.hold_window_s = window
+            self._set(LiveState.HOLD_FOUND, latest,
+                      f"hold found ({window[0]:.1f}-{window[1]:.1f} s)")
+        if self.state == LiveState.HOLD_FOUND and self._needs_stamp():
+            self._set(LiveState.WAITING_FOR_STAMP, latest,
+                      "stamp a foot once, then walk (the camera-IMU sync is taken from it)")
+        if self.state == LiveState.WAITING_FOR_STAMP and not final \
+                and latest < self.hold_window_s[1] + STAMP_TAIL_S:
+            return False
+        rec = self.buffered_recording()
+        self.calibration = calibrate(rec, self.skeleton, layout_reference=self._reference(),
+                                     clock_offset_s=self._options["clock_offset_s"],
+                                     pose=self._options["pose"],
+                                     heading_axis=self._options["heading_axis"])
+        self._start(rec)
+        self._running_from = len(self._frame_times())
+        self._set(LiveState.RUNNING, latest,
+                  f"calibrated on {rec.duration_s:.1f} s; clock offset "
+                  f"{1e3 * self.calibration.clock_offset_s:.0f} ms "
+                  f"({self.calibration.report.get('sync_method')})")
+        return True
+
+    def _set(self, state: LiveState, t_s: float, message: str) -> None:
+        self.state, self.message = state, message
+        self.state_changes.append((state, float(t_s), message))
+        if self._on_state is not None:
+            self._on_state(state, message)
+
+    def _needs_stamp(self) -> bool:
+        feet = [b for b in self._imu.values() if b.segment in ("l_ankle", "r_ankle", "l_foot",
+                                                              "r_foot")]
+        return bool(self.cameras) and self._options["clock_offset_s"] is None \
+            and any(b.acc is not None for b in feet)
+
+    def _reference(self) -> str | None:
+        if self._options["reference"]:
+            return self._options["reference"]
+        named = self.meta.get("sensor_reference")
+        if named in self._imu:
+            return named
+        return next((n for n, b in self._imu.items() if b.segment == "pelvis"), None)
+
+    def _start(self, rec: Recording) -> None:
+        skel, calib = self.skeleton, self.calibration
+        sensors = tuple(s for s in rec.imus if s in calib.R_bone_sensor)
+        segments = np.array([skel.joint_index(rec.imus[s].segment) for s in sensors], dtype=int)
+        offsets = np.array([nominal_sensor_position(skel, rec.imus[s].segment)
+                            for s in sensors]).reshape(-1, 3)
+        self._sensors = sensors
+        meas = _LiveMeasurements(
+            sensors, segments, offsets, tuple(skel.joint_names[j] for j in segments),
+            np.array([rec.imus[s].acc_m_s2 is not None for s in sensors], dtype=bool),
+            {c: self.layouts[c] for c in self.cameras if c in rec.keypoints},
+            {c: len(rec.keypoints[c].names) for c in self.cameras if c in rec.keypoints})
+        t = self._frame_times()
+        dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 60.0
+        self._estimator = Estimator.from_measurements(self.method, skel, calib, meas,
+                                                      {c: self.cameras[c] for c in meas.layout},
+                                                      dt, rec)
+        self._estimator.reset()
+
+    def _frame_time(self, f: int) -> float:
+        """Frame f's time on the camera clock (without a camera the frames are the first
+        IMU's samples, moved to the camera clock as build_measurements does)."""
+        t = float(self._frame_times()[f])
+        return t if self._frame_camera else t - self.calibration.clock_offset_s
+
+    def _frame_ready(self, f: int, final: bool) -> bool:
+        t = self._frame_times()
+        if f >= len(t):
+            return False
+        if final:
+            return True
+        need = self._frame_time(f) + self.calibration.clock_offset_s
+        newest = max(b.t.data[b.t.n - 1] for b in self._imu.values())
+        for buf in self._imu.values():
+            last = buf.t.data[buf.t.n - 1]
+            if last < need and newest < need + self.max_wait_s:
+                return False  # wait for this sensor (unless it has gone silent)
+        for camera, (tk, _, _) in self._kp.items():
+            if camera != self._frame_camera and tk.data[tk.n - 1] < self._frame_time(f) \
+                    and newest < need + self.max_wait_s:
+                return False
+        return True
+
+    def _rows(self, t_f: float):
+        """Frame t_f's measurements, as ``build_measurements`` computes them."""
+        calib, N = self.calibration, len(self._sensors)
+        R_wb = np.full((N, 3, 3), np.nan)
+        acc = np.full((N, 3), np.nan)
+        for n, sensor in enumerate(self._sensors):
+            buf = self._imu[sensor]
+            if buf.t.n < 2:
+                continue
+            q, f = _sample(np.array([t_f + calib.clock_offset_s]), buf.t.view(),
+                           buf.quat.view(), None if buf.acc is None else buf.acc.view())
+            if np.isfinite(q[0, 0]):
+                R_ws = calib.R_world_imuworld @ quat_wxyz_to_matrix(q[0])
+                R_wb[n] = R_ws @ calib.R_bone_sensor[sensor].T
+                acc[n] = R_ws @ f[0] + GRAVITY_WORLD_M_S2
+        keypoints = {}
+        for camera in self._estimator.meas.layout:
+            tk, uv, conf = self._kp[camera]
+            times = tk.view()
+            j = int(np.clip(np.searchsorted(times, t_f), 0, len(times) - 1))
+            j_prev = max(j - 1, 0)
+            if abs(times[j_prev] - t_f) < abs(times[j] - t_f):
+                j = j_prev
+            period = float(np.median(np.diff(times))) if len(times) > 1 else np.inf
+            if abs(times[j] - t_f) <= 0.5 * period + 1e-9:
+                keypoints[camera] = (uv.data[j], conf.data[j])
+            else:
+                keypoints[camera] = (np.full(uv.data.shape[1:], np.nan),
+                                     np.zeros(conf.data.shape[1:]))
+        return R_wb, acc, keypoints
+
+    def _last_arrival(self, f: int, t_f: float) -> float | None:
+        """Wall time at which the last sample frame f needs arrived: its camera frame and,
+        per IMU, the first sample past it (the one the interpolation waits for)."""
+        times = [self._frame_arrival[f]] if f < len(self._frame_arrival) else []
+        need = t_f + self.calibration.clock_offset_s
+        for buf in self._imu.values():
+            i = int(np.searchsorted(buf.t.view(), need))
+            if i < buf.arrival.n:
+                times.append(buf.arrival.data[i])
+        return max(times) if times else None
+
+    def _step(self) -> list[LivePose]:
+        f = self._next_frame
+        t_f = self._frame_time(f)
+        self._estimator.meas.append(t_f, *self._rows(t_f))
+        r = self._estimator.step()
+        self._results.append(r)
+        for g, T, q in r.smoothed:
+            self._settled[g] = (T, q)
+        self._next_frame += 1
+        arrival = self._last_arrival(f, t_f)
+        latency = None if arrival is None else 1e3 * (time.perf_counter() - arrival)
+        meas = self._estimator.meas
+        out = [LivePose("online", f, t_f, r.T, r.q, r.flags, latency,
+                        catch_up=f < self._running_from)]
+        out += [LivePose("smoothed", g, float(meas.t_s[g]), T, q) for g, T, q in r.smoothed]
+        return out
+
+
+__all__ = ["LivePose", "LiveState", "OnlineEstimator"]

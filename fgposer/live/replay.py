@@ -1,0 +1,73 @@
+"""A recording played as a stream: every IMU sample and keypoint frame pushed into an
+:class:`~fgposer.live.online.OnlineEstimator` in the order of their times, at the recording's
+own rate (``speed`` 1), faster, or as fast as possible (``speed`` None)."""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable, Iterator
+
+from fgposer.live.online import LivePose, OnlineEstimator
+from fgposer.recording import Recording
+
+
+def events(rec: Recording) -> Iterator[tuple[float, str, str, int]]:
+    """(time, "imu" | "keypoints", stream name, index) of every sample, in time order (the
+    IMU clock and the camera clock are taken as they are: the estimator's calibration finds
+    the offset, as it would live)."""
+    def stream(t_s, kind: int, name: str):
+        return ((t_s[i], kind, name, i) for i in range(len(t_s)))
+
+    streams = [stream(imu.t_s, 0, name) for name, imu in rec.imus.items()]
+    streams += [stream(track.t_s, 1, name) for name, track in rec.keypoints.items()]
+    for t, kind, name, i in heapq.merge(*streams):
+        yield float(t), ("imu" if kind == 0 else "keypoints"), name, i
+
+
+def online_estimator_for(rec: Recording, method, **options) -> OnlineEstimator:
+    """An OnlineEstimator set up with the recording's sensors, cameras and meta."""
+    return OnlineEstimator(
+        method, rec.subject, rec.sensor_segments(),
+        {c: rec.cameras[c] for c in rec.keypoints},
+        {c: track.layout for c, track in rec.keypoints.items()}, meta=rec.meta, **options)
+
+
+def replay(rec: Recording, online: OnlineEstimator, speed: float | None = None,
+           on_pose: Callable[[LivePose], None] | None = None,
+           poll_every_s: float = 1.0 / 60.0) -> list[LivePose]:
+    """Push the whole recording into ``online`` and return every pose it gave (also passed
+    to ``on_pose`` as they come). With ``speed`` the pushes wait for the recording's clock
+    (speed 2: twice as fast); without, they go as fast as possible."""
+    out: list[LivePose] = []
+    start_wall, start_t = time.perf_counter(), None
+    next_poll = None
+
+    def emit(poses: list[LivePose]) -> None:
+        for pose in poses:
+            out.append(pose)
+            if on_pose is not None:
+                on_pose(pose)
+
+    for t, kind, name, i in events(rec):
+        if start_t is None:
+            start_t, next_poll = t, t
+        if speed is not None:
+            delay = (t - start_t) / speed - (time.perf_counter() - start_wall)
+            if delay > 0:
+                time.sleep(delay)
+        if kind == "imu":
+            imu = rec.imus[name]
+            online.push_imu(name, t, imu.quat_wxyz[i],
+                            None if imu.acc_m_s2 is None else imu.acc_m_s2[i])
+        else:
+            track = rec.keypoints[name]
+            online.push_keypoints(name, t, track.uv_px[i], track.conf[i])
+        if t >= next_poll:
+            emit(online.poll())
+            next_poll = t + poll_every_s
+    emit(online.finish())
+    return out
+
+
+__all__ = ["events", "online_estimator_for", "replay"]

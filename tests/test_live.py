@@ -1,0 +1,111 @@
+"""The streaming estimator on replays: the same poses as `run`, a visible calibration state
+machine on the buffered start, late samples and a sensor that stops survived."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fgposer.errors import FgposerError
+from fgposer.estimator.flags import Flag
+from fgposer.estimator.methods import load_method
+from fgposer.estimator.run import Estimator
+from fgposer.imu import load_sensor_layout
+from fgposer.live.online import LiveState
+from fgposer.live.replay import online_estimator_for, replay
+from fgposer.recording import ImuStream, save_recording
+from fgposer.sim.cameras import cameras_for_motion
+from fgposer.sim.noise import load_noise_profile
+from fgposer.sim.simulate import simulate
+from fgposer.sim.walk import WalkParams, make_walk
+
+DURATION_S = 12.0
+
+
+@pytest.fixture(scope="module")
+def rec():
+    walk = make_walk(WalkParams(duration_s=DURATION_S))
+    return simulate(walk, load_sensor_layout("totalcapture13"), cameras_for_motion(walk, 1),
+                    load_noise_profile("realistic"), 3).recording
+
+
+def _poses(poses, kind):
+    by_frame = {p.frame: p for p in poses if p.kind == kind}
+    return np.array([by_frame[f].T for f in range(len(by_frame))])
+
+
+@pytest.mark.parametrize("name", ["fixed-lag", "full"])
+def test_a_replay_gives_the_poses_of_run(rec, name):
+    method = load_method(name)
+    online = online_estimator_for(rec, method)
+    poses = replay(rec, online)
+    assert [s for s, _, _ in online.state_changes] == [
+        LiveState.HOLD_FOUND, LiveState.WAITING_FOR_STAMP, LiveState.RUNNING]
+    calibrated_at = online.state_changes[-1][1]
+    assert calibrated_at < DURATION_S - 4.0  # on the buffered start, not the whole take
+    est = Estimator(rec, method).run()  # run: calibrated on the whole take
+    T_on = _poses(poses, "online")
+    assert T_on.shape == est.T_online.shape
+    assert np.abs(T_on[:, :3, 3] - est.T_online[:, :3, 3]).max() < 1e-3
+    if method.temporal:
+        T_sm = _poses(poses, "smoothed")
+        assert np.abs(T_sm[:, :3, 3] - est.T_smoothed[:, :3, 3]).max() < 1e-3
+    # poses come out while the stream runs, not only at its end
+    online_frames = [p for p in poses if p.kind == "online"]
+    assert sum(not p.catch_up for p in online_frames) > 0.3 * len(online_frames)
+
+
+def test_late_and_unknown_samples(rec):
+    online = online_estimator_for(rec, load_method("full"))
+    imu = rec.imus["pelvis"]
+    online.push_imu("pelvis", imu.t_s[1], imu.quat_wxyz[1], imu.acc_m_s2[1])
+    online.push_imu("pelvis", imu.t_s[0], imu.quat_wxyz[0], imu.acc_m_s2[0])  # out of order
+    online.push_imu("pelvis", imu.t_s[1], imu.quat_wxyz[1], imu.acc_m_s2[1])  # repeated
+    assert online.late_samples == 2
+    assert online.poll() == []  # no hold yet: nothing, and no error
+    with pytest.raises(FgposerError, match="unknown sensor 'nose'"):
+        online.push_imu("nose", 0.0, [1, 0, 0, 0])
+
+
+def test_a_sensor_that_stops_is_flagged_and_the_estimate_goes_on(rec):
+    imu = rec.imus["l_forearm"]
+    keep = imu.t_s < 8.0
+    broken = replace(rec, imus={**rec.imus, "l_forearm": ImuStream(
+        imu.segment, imu.t_s[keep], imu.quat_wxyz[keep], imu.acc_m_s2[keep])})
+    online = online_estimator_for(broken, load_method("fixed-lag"))
+    poses = replay(broken, online)
+    est = online.to_estimate()
+    assert np.isfinite(est.T_online).all()
+    after = est.t_s > 8.2
+    assert (est.flags[after] & Flag.SENSOR_MISSING).all()
+    assert not (est.flags[(est.t_s > 3.0) & (est.t_s < 7.5)] & Flag.SENSOR_MISSING).any()
+    # frames after the stop came out while the stream ran (the silent sensor was not
+    # waited for), not only at its end
+    live_after = [p for p in poses if p.kind == "online" and p.t_s > 8.2 and not p.catch_up]
+    assert len(live_after) > 0
+
+
+def test_live_command_writes_what_run_writes(rec, tmp_path):
+    save_recording(rec, tmp_path / "rec")
+    done = subprocess.run(
+        [sys.executable, "-m", "fgposer", "live", "--replay", str(tmp_path / "rec"),
+         "--method", "full", "--no-rrd", "-o", str(tmp_path / "out"),
+         "--report", str(tmp_path / "report.json")],
+        capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    for state in ("waiting_for_hold", "hold_found", "waiting_for_stamp", "running"):
+        assert f"live: {state}" in done.stderr
+    for name in ("poses.npz", "poses_online.csv", "frames.csv", "calibration.json"):
+        assert (tmp_path / "out" / name).is_file()
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert set(report) >= {"frames", "dropped_frames", "latency_ms_median", "latency_ms_p95",
+                           "cpu_percent"}
+    assert report["frames"] == len(rec.keypoints["cam0"].t_s) and report["dropped_frames"] == 0
+    bad = subprocess.run([sys.executable, "-m", "fgposer", "live"], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "--replay" in bad.stderr

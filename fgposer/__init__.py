@@ -39,7 +39,9 @@ _API = {
     "simulate": "fgposer.sim.simulate", "save_simulation": "fgposer.sim.simulate",
     "load_sensor_layout": "fgposer.imu", "load_noise_profile": "fgposer.sim.noise",
     "cameras_for_motion": "fgposer.sim.cameras",
-    "write_timeline": "fgposer.viz",
+    "write_timeline": "fgposer.viz", "TimelineStream": "fgposer.viz",
+    "OnlineEstimator": "fgposer.live.online", "LiveState": "fgposer.live.online",
+    "replay": "fgposer.live.replay",
 }
 __all__ = ["__version__", *_API]
 

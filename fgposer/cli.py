@@ -262,17 +262,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
     pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
+    live = viz.viewer_url(spawn=args.spawn, connect=args.connect)  # fail before the work
     (est,), _ = pipeline.estimate_methods(
         rec, [method], clock_offset_s=_clock_offset_s(args), reference=args.reference,
         pose=args.pose, heading_axis=args.heading_axis, progress=_progress,
         on_calibrated=_print_calibration)
-    doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd)
+    doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd, connect=live)
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
     if not args.no_rrd:
-        path = Path(args.output) / "timeline.rrd"
-        print(f"timeline: rerun {path}")
-        if args.spawn:
-            viz.spawn_viewer(path)
+        print(f"timeline: rerun {Path(args.output) / 'timeline.rrd'}")
     if "online" in doc:
         print(_metrics_table([doc]))
     summary = _flag_summary(est, args.output)
@@ -293,24 +291,38 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         raise FgposerError(f"--methods {args.methods!r}: expected method names separated by "
                          f"commas, e.g. full,fixed-lag")
     methods = [load_method(name, lag=args.lag) for name in names]  # fail before any work
+    live = viz.viewer_url(spawn=args.spawn, connect=args.connect)
     estimates, _ = pipeline.estimate_methods(
         rec, methods, clock_offset_s=_clock_offset_s(args), pose=args.pose,
         heading_axis=args.heading_axis, progress=_progress, on_calibrated=_print_calibration)
-    rows = pipeline.write_comparison(args.output, rec, estimates)
+    rows = pipeline.write_comparison(args.output, rec, estimates, connect=live)
     path = Path(args.output) / "timeline.rrd"
-    if args.spawn:
-        viz.spawn_viewer(path)
     if rec.truth is not None:
         print(_metrics_table(rows))
     print(f"timeline with {', '.join(names)} side by side: rerun {path}")
     return 0
 
 
+def _udp_sender(spec: str, online_skeleton: float, method, rec):
+    """A UdpSender to HOST:PORT, its hello naming the joints and angles of the poses."""
+    from fgposer.body import Skeleton
+    from fgposer.live.udp import UdpSender, hello_message
+
+    host, sep, port = spec.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise FgposerError(f"--udp {spec!r}: expected HOST:PORT, e.g. 127.0.0.1:9870")
+    skel = Skeleton.from_height(online_skeleton)
+    rate = 1.0 / float(np.median(np.diff(next(iter(rec.keypoints.values())).t_s))) \
+        if rec.keypoints else 60.0
+    return UdpSender(host, int(port), hello=hello_message(skel.joint_names, skel.dof_names,
+                                                          method.name, rate))
+
+
 def _cmd_live(args: argparse.Namespace) -> int:
     import resource
     import time
 
-    from fgposer import pipeline
+    from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
     from fgposer.live.replay import online_estimator_for, replay
     from fgposer.recording import load_recording
@@ -324,14 +336,44 @@ def _cmd_live(args: argparse.Namespace) -> int:
     method = load_method(args.method, lag=args.lag)
     if args.output:
         pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
+    sender = _udp_sender(args.udp, online_skeleton=rec.subject.height_m, method=method,
+                         rec=rec) if args.udp else None
+
     def on_state(state, message) -> None:
         print(f"live: {state.value}: {message}", file=sys.stderr)
+        if sender is not None:
+            from fgposer.live.udp import status_message
+
+            sender.send(status_message(state.value, message))
+
+    live_url = viz.viewer_url(spawn=args.spawn, connect=args.connect)
+    timeline = None
+
+    def on_pose(pose) -> None:
+        if timeline is not None:
+            timeline.log_pose(pose)
+        if sender is not None:
+            from fgposer.body import forward_kinematics
+            from fgposer.live.udp import pose_message
+
+            joints = forward_kinematics(online.skeleton, pose.T, pose.q).p_world_joint
+            sender.send(pose_message(pose.kind, pose.frame, pose.t_s, pose.T, pose.q, joints,
+                                     pose.flags, latency_ms=pose.latency_ms))
 
     online = online_estimator_for(rec, method, clock_offset_s=_clock_offset_s(args),
                                   on_state=on_state)
+    if live_url is not None:
+        timeline = viz.TimelineStream(None, online.cameras, online.skeleton, method.name,
+                                      connect=live_url)
     print(f"live: {online.state.value}: {online.message}", file=sys.stderr)
     wall, cpu = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
-    poses = replay(rec, online, speed=args.speed)
+    try:
+        poses = replay(rec, online, speed=args.speed, on_pose=on_pose)
+    finally:
+        if sender is not None:
+            sender.close()
+        if timeline is not None:
+            timeline.close()
     wall = time.perf_counter() - wall
     used = resource.getrusage(resource.RUSAGE_SELF)
     cpu_s = (used.ru_utime - cpu.ru_utime) + (used.ru_stime - cpu.ru_stime)
@@ -625,7 +667,12 @@ def build_parser() -> argparse.ArgumentParser:
                           "direction of the first steps of walking")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
     run.add_argument("--no-rrd", action="store_true", help="do not write OUT/timeline.rrd")
-    run.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
+    viewer = run.add_mutually_exclusive_group()
+    viewer.add_argument("--spawn", action="store_true",
+                        help="open a rerun viewer and stream the timeline to it as it is written")
+    viewer.add_argument("--connect", metavar="URL",
+                        help="stream the timeline to a running rerun viewer, e.g. "
+                             "rerun+http://127.0.0.1:9876/proxy (or just its port)")
     run.set_defaults(func=_cmd_run)
 
     compare = sub.add_parser("compare", help="run several methods, one timeline side by side")
@@ -637,7 +684,11 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--pose", choices=("auto", "tpose", "npose"), help="as for run")
     compare.add_argument("--heading-axis", metavar="AXIS", help="as for run")
     compare.add_argument("-o", "--output", required=True, metavar="OUT")
-    compare.add_argument("--spawn", action="store_true", help="open the rerun viewer as well")
+    viewer = compare.add_mutually_exclusive_group()
+    viewer.add_argument("--spawn", action="store_true",
+                        help="open a rerun viewer and stream the timeline to it as it is written")
+    viewer.add_argument("--connect", metavar="URL",
+                        help="stream the timeline to a running rerun viewer (URL or port)")
     compare.set_defaults(func=_cmd_compare)
 
     live = sub.add_parser("live", help="estimate a stream as it comes (a replayed recording)",
@@ -653,6 +704,14 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--clock-offset-ms", type=float, metavar="MS")
     live.add_argument("-o", "--output", metavar="OUT", help="write what run writes, at the end")
     live.add_argument("--no-rrd", action="store_true", help="with -o: no timeline.rrd")
+    live.add_argument("--udp", metavar="HOST:PORT",
+                      help="send every pose (and the calibration's state) as JSON lines over "
+                           "UDP (docs/live.md)")
+    viewer = live.add_mutually_exclusive_group()
+    viewer.add_argument("--spawn", action="store_true",
+                        help="open a rerun viewer and stream the poses to it as they come")
+    viewer.add_argument("--connect", metavar="URL",
+                        help="stream the poses to a running rerun viewer (URL or port)")
     live.add_argument("--report", metavar="FILE.json",
                       help="frames, dropped frames, latency (median, p95), CPU use")
     live.set_defaults(func=_cmd_live)

@@ -71,22 +71,26 @@ def estimate_methods(
 
 
 def write_run(out: str | os.PathLike, rec: Recording, est: Estimate,
-              timeline: bool = True) -> dict:
+              timeline: bool = True, connect: str | None = None) -> dict:
     """One method's outputs (poses, frames.csv, calibration.json, metrics.json, and
     timeline.rrd unless ``timeline`` is False) written whole to ``out``, replacing an earlier
-    run there. Returns the metrics document."""
+    run there; ``connect``: a rerun viewer's URL (``viz.viewer_url``) that gets the timeline
+    as it is written. Returns the metrics document."""
     from fgposer import viz
 
     with staged_directory(out, RUN_MARKER, "an fgposer run output") as stage:
         doc = write_estimate(est, rec, stage)
         if timeline:
-            viz.write_timeline(stage / "timeline.rrd", rec, [est])
+            viz.write_timeline(stage / "timeline.rrd", rec, [est], connect=connect)
+    if not timeline and connect:
+        viz.write_timeline(None, rec, [est], connect=connect)  # the viewer only
     return doc
 
 
 def write_comparison(out: str | os.PathLike, rec: Recording, estimates: Sequence[Estimate],
                      extras: Callable[[Path], None] | None = None,
-                     what: str = "an fgposer compare output") -> list[dict]:
+                     what: str = "an fgposer compare output",
+                     connect: str | None = None) -> list[dict]:
     """Several methods' outputs, one folder each (``out/<method>/``), and one timeline with
     them side by side (``out/timeline.rrd``), written whole. ``extras(stage)`` may add files
     (the demo's recording). Returns each method's metrics."""
@@ -96,7 +100,7 @@ def write_comparison(out: str | os.PathLike, rec: Recording, estimates: Sequence
         if extras is not None:
             extras(stage)
         docs = [write_estimate(est, rec, stage / est.method) for est in estimates]
-        viz.write_timeline(stage / "timeline.rrd", rec, list(estimates))
+        viz.write_timeline(stage / "timeline.rrd", rec, list(estimates), connect=connect)
     return docs
 
 

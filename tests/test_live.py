@@ -109,3 +109,33 @@ def test_live_command_writes_what_run_writes(rec, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "fgposer", "live"], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and "--replay" in bad.stderr
+
+
+def test_live_sends_every_pose_over_udp(rec, tmp_path):
+    """A listener on 127.0.0.1 gets the hello, every state and every online pose, each valid
+    against the schema (fgposer.live.udp)."""
+    import time
+
+    from fgposer.live.udp import UdpReceiver
+
+    save_recording(rec, tmp_path / "rec")
+    with UdpReceiver("127.0.0.1", 0) as rx:
+        host, port = rx.address
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "fgposer", "live", "--replay", str(tmp_path / "rec"),
+             "--method", "full", "--udp", f"{host}:{port}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        got, deadline = [], time.monotonic() + 300
+        while time.monotonic() < deadline:
+            got += rx.poll(timeout_s=0.05)
+            if proc.poll() is not None:
+                got += rx.poll(timeout_s=0.2)
+                break
+        assert proc.wait(timeout=10) == 0, proc.stderr.read()
+        assert rx.rejected == 0, rx.last_error
+    kinds = [m["type"] for m in got]
+    assert kinds[0] == "hello"
+    states = [m["state"] for m in got if m["type"] == "status"]
+    assert states == ["hold_found", "waiting_for_stamp", "running"]
+    frames = sorted(m["frame"] for m in got if m["type"] == "pose" and m["kind"] == "online")
+    assert frames == list(range(len(rec.keypoints["cam0"].t_s)))

@@ -14,6 +14,7 @@ class Flag(enum.IntFlag):
     NO_CONTACT = 4  # neither foot is down (both feet off the ground, or no foot sensors)
     RESTARTED = 8  # the divergence guard restarted the estimator at this frame
     REACQUIRED = 16  # the biweight rejected most detections, so they were all taken back
+    LATE_DATA = 32  # live: a sample arrived out of order and was dropped before this frame
 
 
 # the names as frames.csv and the timeline write them, in bit order

@@ -9,7 +9,10 @@ and is then missing for that frame):
 2. ``hold_found``: a still hold has been seen and has ended;
 3. ``waiting_for_stamp``: with a camera and foot IMUs, the stream runs on for the stamp
    search after the hold (``fgposer.estimator.sync.STAMP_SEARCH_S``); skipped otherwise;
-4. ``running``: calibrated (``fgposer.estimator.calibration.calibrate`` on the buffer), every
+4. ``waiting_for_steps``, only when the reference sensor's heading is neither given nor
+   observable from the hold (a pelvis sensor not strapped z up): the first steps of walking
+   give it (``fgposer.estimator.heading``);
+5. ``running``: calibrated (``fgposer.estimator.calibration.calibrate`` on the buffer), every
    frame since the start is estimated in order, then each new one as it becomes ready.
 
 Per frame, the measurements are exactly what ``build_measurements`` gives on the whole take
@@ -23,7 +26,7 @@ from __future__ import annotations
 
 import enum
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,6 +34,7 @@ from fgposer.body import Skeleton
 from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration, calibrate, tpose_hold
+from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, Measurements, _sample
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.run import Estimator
@@ -49,6 +53,7 @@ class LiveState(enum.StrEnum):
     WAITING_FOR_HOLD = "waiting_for_hold"
     HOLD_FOUND = "hold_found"
     WAITING_FOR_STAMP = "waiting_for_stamp"
+    WAITING_FOR_STEPS = "waiting_for_steps"  # the heading needs the first steps of walking
     RUNNING = "running"
 
 
@@ -192,6 +197,7 @@ class OnlineEstimator:
         self.hold_window_s: tuple[float, float] | None = None
         self.calibration: Calibration | None = None
         self.late_samples = 0
+        self._late_pending = False
         self._checked_at = -np.inf
         self._estimator: Estimator | None = None
         self._next_frame = 0
@@ -211,7 +217,7 @@ class OnlineEstimator:
             raise FgposerError(f"live: unknown sensor {sensor!r}; the sensors are "
                                f"{', '.join(self._imu)}")
         if buf.t.n and t_s <= buf.t.data[buf.t.n - 1]:
-            self.late_samples += 1
+            self._late(t_s)
             return
         if acc_m_s2 is not None and buf.acc is None:
             if buf.t.n:
@@ -235,7 +241,7 @@ class OnlineEstimator:
             self._kp[camera] = (_Growing(()), _Growing(uv.shape), _Growing(uv.shape[:1], 0.0))
         t, uvs, confs = self._kp[camera]
         if t.n and t_s <= t.data[t.n - 1]:
-            self.late_samples += 1
+            self._late(t_s)
             return
         t.append(float(t_s))
         uvs.append(uv)
@@ -243,6 +249,12 @@ class OnlineEstimator:
         if camera == self._frame_camera:
             self._frame_arrival.append(time.perf_counter())
         self._kp_arrival.setdefault(camera, _Growing(())).append(time.perf_counter())
+
+    def _late(self, t_s: float) -> None:
+        """A sample older than its stream's last one: dropped, counted, and the next frame
+        estimated is flagged LATE_DATA."""
+        self.late_samples += 1
+        self._late_pending = True
 
     # ------------------------------------------------------------------ output
 
@@ -359,11 +371,24 @@ class OnlineEstimator:
         if self.state == LiveState.WAITING_FOR_STAMP and not final \
                 and latest < self.hold_window_s[1] + STAMP_TAIL_S:
             return False
+        if self.state == LiveState.WAITING_FOR_STEPS and not final \
+                and latest - self._checked_at < HOLD_CHECK_EVERY_S:
+            return False
+        self._checked_at = latest
         rec = self.buffered_recording()
-        self.calibration = calibrate(rec, self.skeleton, layout_reference=self._reference(),
-                                     clock_offset_s=self._options["clock_offset_s"],
-                                     pose=self._options["pose"],
-                                     heading_axis=self._options["heading_axis"])
+        try:
+            self.calibration = calibrate(rec, self.skeleton,
+                                         layout_reference=self._reference(),
+                                         clock_offset_s=self._options["clock_offset_s"],
+                                         pose=self._options["pose"],
+                                         heading_axis=self._options["heading_axis"])
+        except FgposerError as err:
+            if final or "which way the subject faces" not in str(err):
+                raise
+            if self.state != LiveState.WAITING_FOR_STEPS:
+                self._set(LiveState.WAITING_FOR_STEPS, latest,
+                          "walk a few steps straight ahead: the heading comes from them")
+            return False
         self._start(rec)
         self._running_from = len(self._frame_times())
         self._set(LiveState.RUNNING, latest,
@@ -482,6 +507,9 @@ class OnlineEstimator:
         t_f = self._frame_time(f)
         self._estimator.meas.append(t_f, *self._rows(t_f))
         r = self._estimator.step()
+        if self._late_pending:
+            r = replace(r, flags=r.flags | Flag.LATE_DATA)
+            self._late_pending = False
         self._results.append(r)
         for g, T, q in r.smoothed:
             self._settled[g] = (T, q)

@@ -139,3 +139,59 @@ def test_live_sends_every_pose_over_udp(rec, tmp_path):
     assert states == ["hold_found", "waiting_for_stamp", "running"]
     frames = sorted(m["frame"] for m in got if m["type"] == "pose" and m["kind"] == "online")
     assert frames == list(range(len(rec.keypoints["cam0"].t_s)))
+
+
+def test_the_camera_goes_out_and_comes_back(rec):
+    """While the camera is out the frames go on at its rate from the IMUs alone (flagged
+    no_keypoints), and its frames are used again when it is back."""
+    track = rec.keypoints["cam0"]
+    out = (track.t_s > 7.0) & (track.t_s < 8.5)
+    from fgposer.recording import KeypointTrack
+
+    gappy = replace(rec, keypoints={"cam0": KeypointTrack(
+        track.layout, track.names, track.t_s[~out], track.uv_px[~out], track.conf[~out])})
+    online = online_estimator_for(gappy, load_method("fixed-lag"))
+    poses = replay(gappy, online)
+    est = online.to_estimate()
+    assert online.synthetic_frames > 0.8 * out.sum()
+    np.testing.assert_allclose(np.diff(est.t_s), np.diff(track.t_s).mean(), rtol=1e-6)
+    blind = (est.t_s > 7.35) & (est.t_s < 8.5)
+    assert (est.flags[blind] & Flag.NO_KEYPOINTS).all()
+    assert np.isfinite(est.T_online).all()
+    direct = Estimator(rec, load_method("fixed-lag")).run()
+    np.testing.assert_allclose(est.t_s, direct.t_s, atol=1e-6)  # the same frames
+    back = est.t_s > 9.0  # as often without detections as the camera was all along
+    np.testing.assert_array_equal(est.flags[back] & Flag.NO_KEYPOINTS,
+                                  direct.flags[back] & Flag.NO_KEYPOINTS)
+    # the IMU-only stretch drifts a little, and the camera pulls it back
+    after = (est.t_s > 10.0)
+    err = np.linalg.norm(est.T_online[after, :3, 3] - direct.T_online[after, :3, 3], axis=1)
+    assert np.median(err) < 0.05
+    assert any(p.t_s > 7.5 and p.t_s < 8.4 and not p.catch_up for p in poses
+               if p.kind == "online")  # estimated while the camera was out, not at the end
+
+
+def test_a_sensor_gap_and_a_burst_of_late_packets(rec):
+    imu = rec.imus["r_shank"]
+    gap = (imu.t_s > 7.0) & (imu.t_s < 7.5)
+    gappy = replace(rec, imus={**rec.imus, "r_shank": ImuStream(
+        imu.segment, imu.t_s[~gap], imu.quat_wxyz[~gap], imu.acc_m_s2[~gap])})
+    online = online_estimator_for(gappy, load_method("full"))
+    late = {"sent": False}
+
+    def burst(pose) -> None:  # at 9 s, a burst of 30 old pelvis packets arrives again
+        if pose.kind == "online" and pose.t_s > 9.0 and not late["sent"]:
+            late["sent"] = True
+            pelvis = rec.imus["pelvis"]
+            for i in range(100, 130):
+                online.push_imu("pelvis", pelvis.t_s[i], pelvis.quat_wxyz[i],
+                                pelvis.acc_m_s2[i])
+
+    replay(gappy, online, on_pose=burst)
+    est = online.to_estimate()
+    assert online.late_samples == 30
+    assert (est.flags & Flag.LATE_DATA).sum() >= 1
+    missing = (est.flags & Flag.SENSOR_MISSING) != 0
+    assert missing[(est.t_s > 7.1) & (est.t_s < 7.4)].all()
+    assert not missing[(est.t_s > 8.0)].any()  # the sensor is back
+    assert np.isfinite(est.T_online).all()

@@ -45,6 +45,9 @@ from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject
 
 HOLD_END_MARGIN_S = 0.5  # a hold counts as over once the stream runs this long past it
 HOLD_CHECK_EVERY_S = 0.5  # look for the hold at most this often (stream time)
+# a camera silent this long (stream time) while the IMUs go on is out: frames go on at its
+# rate, from the IMUs alone (flagged no_keypoints), until it is back
+CAMERA_TIMEOUT_S = 0.25
 # after the hold, the stamp search and the sync's window must be in the buffer
 STAMP_TAIL_S = STAMP_SEARCH_S + MAX_LAG_S + SYNC_WINDOW_S[1] + 0.5
 
@@ -197,11 +200,12 @@ class OnlineEstimator:
         self.hold_window_s: tuple[float, float] | None = None
         self.calibration: Calibration | None = None
         self.late_samples = 0
+        self.synthetic_frames = 0  # frames made while the camera was out
+        self._clock = _Growing(())
         self._late_pending = False
         self._checked_at = -np.inf
         self._estimator: Estimator | None = None
         self._next_frame = 0
-        self._frame_arrival: list[float] = []
         self._kp_arrival: dict[str, _Growing] = {}
         self._running_from = None  # the first frame that arrived after the calibration
         self._results: list = []  # every frame's FrameResult, for to_estimate()
@@ -246,8 +250,6 @@ class OnlineEstimator:
         t.append(float(t_s))
         uvs.append(uv)
         confs.append(np.asarray(conf, dtype=float))
-        if camera == self._frame_camera:
-            self._frame_arrival.append(time.perf_counter())
         self._kp_arrival.setdefault(camera, _Growing(())).append(time.perf_counter())
 
     def _late(self, t_s: float) -> None:
@@ -261,6 +263,7 @@ class OnlineEstimator:
     def poll(self, final: bool = False) -> list[LivePose]:
         """The poses that are ready now; ``final`` (the stream has ended) also estimates the
         frames still waiting and settles the window."""
+        self._extend_clock(final)
         if self.state != LiveState.RUNNING and not self._calibrate(final):
             return []
         out: list[LivePose] = []
@@ -319,10 +322,40 @@ class OnlineEstimator:
         return next(iter(self.cameras), None)
 
     def _frame_times(self) -> np.ndarray:
+        """The frames (camera clock): the first camera's frames and, while that camera is out,
+        frames at its rate so that the estimate goes on from the IMUs (``_extend_clock``)."""
         camera = self._frame_camera
         if camera is not None:
-            return self._kp[camera][0].view() if camera in self._kp else np.zeros(0)
+            return self._clock.view()
         return next(iter(self._imu.values())).t.view()
+
+    def _extend_clock(self, final: bool) -> None:
+        """Add the camera frames that came in; if the camera has been silent for
+        ``CAMERA_TIMEOUT_S`` while the IMUs went on, frames at its rate instead."""
+        camera = self._frame_camera
+        if camera is None or camera not in self._kp:
+            return
+        times = self._kp[camera][0].view()
+        last = self._clock.data[self._clock.n - 1] if self._clock.n else -np.inf
+        new = times[np.searchsorted(times, last, side="right"):]
+        period = float(np.median(np.diff(times))) if len(times) > 1 else np.inf
+        if len(new) and self.synthetic_frames and new[0] - last > 1.5 * period:
+            t = last + period  # the camera is back: the rest of its outage at its rate first
+            while t < new[0] - 0.5 * period:
+                self._clock.append(t)
+                self.synthetic_frames += 1
+                t += period
+        for t in new:
+            self._clock.append(t)
+        if len(new) or final or len(times) < 2:
+            return
+        offset = self.calibration.clock_offset_s if self.calibration is not None else 0.0
+        newest = max(b.t.data[b.t.n - 1] for b in self._imu.values()) - offset
+        t = self._clock.data[self._clock.n - 1] + period
+        while t < newest - CAMERA_TIMEOUT_S:
+            self._clock.append(t)
+            self.synthetic_frames += 1
+            t += period
 
     def buffered_recording(self) -> Recording:
         """Everything pushed so far, as a Recording (what the calibration reads)."""
@@ -494,7 +527,13 @@ class OnlineEstimator:
     def _last_arrival(self, f: int, t_f: float) -> float | None:
         """Wall time at which the last sample frame f needs arrived: its camera frame and,
         per IMU, the first sample past it (the one the interpolation waits for)."""
-        times = [self._frame_arrival[f]] if f < len(self._frame_arrival) else []
+        times = []
+        camera = self._frame_camera
+        if camera is not None and camera in self._kp:
+            frames = self._kp[camera][0].view()
+            j = int(np.searchsorted(frames, t_f))
+            if j < len(frames) and frames[j] == t_f:  # a camera frame (not one made without it)
+                times.append(self._kp_arrival[camera].data[j])
         need = t_f + self.calibration.clock_offset_s
         for buf in self._imu.values():
             i = int(np.searchsorted(buf.t.view(), need))

@@ -303,18 +303,23 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _host_port(spec: str, option: str) -> tuple[str, int]:
+    host, sep, port = spec.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise FgposerError(f"{option} {spec!r}: expected HOST:PORT, e.g. 127.0.0.1:9870")
+    return host, int(port)
+
+
 def _udp_sender(spec: str, online_skeleton: float, method, rec):
     """A UdpSender to HOST:PORT, its hello naming the joints and angles of the poses."""
     from fgposer.body import Skeleton
     from fgposer.live.udp import UdpSender, hello_message
 
-    host, sep, port = spec.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise FgposerError(f"--udp {spec!r}: expected HOST:PORT, e.g. 127.0.0.1:9870")
+    host, port = _host_port(spec, "--udp")
     skel = Skeleton.from_height(online_skeleton)
     rate = 1.0 / float(np.median(np.diff(next(iter(rec.keypoints.values())).t_s))) \
         if rec.keypoints else 60.0
-    return UdpSender(host, int(port), hello=hello_message(skel.joint_names, skel.dof_names,
+    return UdpSender(host, port, hello=hello_message(skel.joint_names, skel.dof_names,
                                                           method.name, rate))
 
 
@@ -327,12 +332,21 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from fgposer.live.replay import online_estimator_for, replay
     from fgposer.recording import load_recording
 
-    if args.replay is None:
-        raise FgposerError("live: expected a source; this version replays a recording "
-                           "(--replay REC)")
+    if (args.replay is None) == (args.udp_in is None):
+        raise FgposerError("live: expected one source: --replay REC, or --udp-in HOST:PORT "
+                           "with --setup REC")
     if args.speed is not None and not args.speed > 0:
         raise FgposerError(f"--speed {args.speed}: expected a positive factor (1 = real time)")
-    rec = load_recording(args.replay)
+    if args.udp_in is not None:
+        from dataclasses import replace as _replace
+
+        if args.setup is None:
+            raise FgposerError("--udp-in: needs --setup REC, a recording of the same setup "
+                               "(its subject, sensors on their segments, cameras)")
+        rec = _replace(load_recording(args.setup), truth=None)
+        udp_in = _host_port(args.udp_in, "--udp-in")
+    else:
+        rec = load_recording(args.replay)
     method = load_method(args.method, lag=args.lag)
     if args.output:
         pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
@@ -368,7 +382,22 @@ def _cmd_live(args: argparse.Namespace) -> int:
     print(f"live: {online.state.value}: {online.message}", file=sys.stderr)
     wall, cpu = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
     try:
-        poses = replay(rec, online, speed=args.speed, on_pose=on_pose)
+        if args.udp_in is not None:
+            from fgposer.live.sources import run_udp_source
+
+            poses = []
+
+            def collect(pose) -> None:
+                poses.append(pose)
+                on_pose(pose)
+
+            counts = run_udp_source(online, *udp_in, on_pose=collect, idle_s=args.idle_s,
+                                    on_ready=lambda a: print(f"live: listening on "
+                                                             f"{a[0]}:{a[1]}", file=sys.stderr))
+            print(f"live: {counts['received']} messages, {counts['rejected']} malformed, "
+                  f"{counts['unknown']} for unknown sensors or cameras", file=sys.stderr)
+        else:
+            poses = replay(rec, online, speed=args.speed, on_pose=on_pose)
     finally:
         if sender is not None:
             sender.close()
@@ -697,6 +726,13 @@ def build_parser() -> argparse.ArgumentParser:
                                       "(waiting for the hold, then the stamp), then each "
                                       "frame is estimated as soon as it is ready.")
     live.add_argument("--replay", metavar="REC", help="play a recording as the stream")
+    live.add_argument("--udp-in", metavar="HOST:PORT",
+                      help="receive imu and keypoints JSON lines on HOST:PORT (docs/live.md)")
+    live.add_argument("--setup", metavar="REC",
+                      help="with --udp-in: a recording of the same setup (subject, sensors on "
+                           "their segments, cameras), e.g. an earlier import")
+    live.add_argument("--idle-s", type=float, default=2.0, metavar="S",
+                      help="with --udp-in: stop when nothing came for S seconds (default 2)")
     live.add_argument("--speed", type=float, metavar="X",
                       help="replay at X times real time (default: as fast as possible)")
     live.add_argument("--method", default="fixed-lag")

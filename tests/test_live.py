@@ -195,3 +195,48 @@ def test_a_sensor_gap_and_a_burst_of_late_packets(rec):
     assert missing[(est.t_s > 7.1) & (est.t_s < 7.4)].all()
     assert not missing[(est.t_s > 8.0)].any()  # the sensor is back
     assert np.isfinite(est.T_online).all()
+
+
+def test_samples_over_udp_give_the_poses_of_run(rec, tmp_path):
+    """`fgposer live --udp-in`: the take sent as imu/keypoints JSON lines over 127.0.0.1
+    (paced at 4x real time) gives the poses a replay gives."""
+    import time
+
+    from fgposer.live.replay import events
+    from fgposer.live.udp import UdpSender, imu_message, keypoints_message
+
+    save_recording(rec, tmp_path / "rec")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fgposer", "live", "--udp-in", "127.0.0.1:0", "--setup",
+         str(tmp_path / "rec"), "--method", "full", "--idle-s", "1", "--no-rrd",
+         "-o", str(tmp_path / "out")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        line = ""
+        deadline = time.monotonic() + 60
+        while "listening on" not in line and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+        port = int(line.rsplit(":", 1)[1])
+        start = time.monotonic()
+        with UdpSender("127.0.0.1", port) as tx:
+            for t, kind, name, i in events(rec):
+                ahead = (t - rec.keypoints["cam0"].t_s[0]) / 4.0 - (time.monotonic() - start)
+                if ahead > 0:
+                    time.sleep(ahead)
+                if kind == "imu":
+                    imu = rec.imus[name]
+                    tx.send(imu_message(name, t, imu.quat_wxyz[i], imu.acc_m_s2[i]))
+                else:
+                    track = rec.keypoints[name]
+                    tx.send(keypoints_message(name, t, track.uv_px[i], track.conf[i],
+                                              track.layout))
+        out, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "0 malformed, 0 for unknown" in err
+    poses = np.load(tmp_path / "out" / "poses.npz")
+    direct = Estimator(rec, load_method("full")).run()
+    assert len(poses["t_s"]) == len(direct.t_s)
+    assert np.abs(poses["T_world_pelvis_online"][:, :3, 3] - direct.T_online[:, :3, 3]).max() \
+        < 1e-3

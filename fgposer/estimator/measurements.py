@@ -73,13 +73,16 @@ class Measurements:
         return None
 
 
-def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray | None):
+def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray | None,
+            period: float | None = None):
     """Orientation (M, 4) and specific force (M, 3) at t_query, NaN where not covered (the
-    force NaN throughout without an accelerometer)."""
+    force NaN throughout without an accelerometer). ``period``: the stream's sample period
+    (default: its median spacing; the live estimator passes the one it keeps)."""
     i = np.clip(np.searchsorted(t_s, t_query) - 1, 0, len(t_s) - 2)
     t0, t1 = t_s[i], t_s[i + 1]
     u = np.clip((t_query - t0) / (t1 - t0), 0.0, 1.0)
-    period = sample_period(t_s, fallback=math.nan)  # one sample: nothing is covered
+    if period is None:
+        period = sample_period(t_s, fallback=math.nan)  # one sample: nothing is covered
     covered = (t_query >= t_s[0] - 1e-9) & (t_query <= t_s[-1] + 1e-9)
     covered &= (t1 - t0) <= MAX_GAP_SAMPLES * period
     q = slerp_wxyz(quat[i], quat[i + 1], u)

@@ -202,6 +202,7 @@ class OnlineEstimator:
         self.late_samples = 0
         self.synthetic_frames = 0  # frames made while the camera was out
         self._clock = _Growing(())
+        self._periods: dict[str, tuple[float | None, int]] = {}
         self._late_pending = False
         self._checked_at = -np.inf
         self._estimator: Estimator | None = None
@@ -338,7 +339,7 @@ class OnlineEstimator:
         times = self._kp[camera][0].view()
         last = self._clock.data[self._clock.n - 1] if self._clock.n else -np.inf
         new = times[np.searchsorted(times, last, side="right"):]
-        period = float(np.median(np.diff(times))) if len(times) > 1 else np.inf
+        period = self._period(camera, self._kp[camera][0]) if len(times) > 1 else np.inf
         if len(new) and self.synthetic_frames and new[0] - last > 1.5 * period:
             t = last + period  # the camera is back: the rest of its outage at its rate first
             while t < new[0] - 0.5 * period:
@@ -493,6 +494,16 @@ class OnlineEstimator:
                 return False
         return True
 
+    def _period(self, stream: str, t: _Growing) -> float:
+        """A stream's sample period: the median spacing of its samples, as build_measurements
+        takes it, recomputed only when the stream has doubled in length since the last time
+        (a median over the whole stream at every frame would grow with the take)."""
+        n, (period, at) = t.n, self._periods.get(stream, (None, 0))
+        if period is None or n >= 2 * at:
+            period = float(np.median(np.diff(t.view())))
+            self._periods[stream] = (period, n)
+        return period
+
     def _rows(self, t_f: float):
         """Frame t_f's measurements, as ``build_measurements`` computes them."""
         calib, N = self.calibration, len(self._sensors)
@@ -503,7 +514,8 @@ class OnlineEstimator:
             if buf.t.n < 2:
                 continue
             q, f = _sample(np.array([t_f + calib.clock_offset_s]), buf.t.view(),
-                           buf.quat.view(), None if buf.acc is None else buf.acc.view())
+                           buf.quat.view(), None if buf.acc is None else buf.acc.view(),
+                           self._period(sensor, buf.t))
             if np.isfinite(q[0, 0]):
                 R_ws = calib.R_world_imuworld @ quat_wxyz_to_matrix(q[0])
                 R_wb[n] = R_ws @ calib.R_bone_sensor[sensor].T
@@ -516,7 +528,7 @@ class OnlineEstimator:
             j_prev = max(j - 1, 0)
             if abs(times[j_prev] - t_f) < abs(times[j] - t_f):
                 j = j_prev
-            period = float(np.median(np.diff(times))) if len(times) > 1 else np.inf
+            period = self._period(camera, tk) if len(times) > 1 else np.inf
             if abs(times[j] - t_f) <= 0.5 * period + 1e-9:
                 keypoints[camera] = (uv.data[j], conf.data[j])
             else:

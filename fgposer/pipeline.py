@@ -11,12 +11,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from fgposer.body import Skeleton
-from fgposer.errors import OutputExistsError
 from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.results import write_estimate
 from fgposer.estimator.run import Estimate, Estimator
-from fgposer.io.atomic import staged_directory
+from fgposer.io.atomic import check_target, staged_directory
 from fgposer.recording import Recording
 
 RUN_MARKER = "frames.csv"  # what every run output holds (and a folder of other files does not)
@@ -107,11 +106,7 @@ def write_comparison(out: str | os.PathLike, rec: Recording, estimates: Sequence
 def check_output(path: str | os.PathLike, marker: str, what: str) -> None:
     """Refuse, before any work, an output folder that holds other files than an earlier
     output of this kind (``staged_directory`` would refuse it only at the end)."""
-    out = Path(path)
-    if out.exists() and not (out / marker).exists() and (not out.is_dir()
-                                                         or any(out.iterdir())):
-        raise OutputExistsError(f"{out}: exists and is not {what}; expected a new or empty "
-                              f"folder (nothing is written over other files)")
+    check_target(path, marker, what)
 
 
 __all__ = ["check_output", "estimate_methods", "load_motion", "write_comparison", "write_run"]

@@ -540,12 +540,6 @@ class TimelineStream:
         self.close()
 
 
-def spawn_viewer(path: str | Path) -> None:
-    """Open a saved timeline in the rerun viewer without waiting for it to close (to watch a
-    timeline as it is written, pass ``spawn`` or ``connect`` to ``write_timeline``)."""
-    subprocess.Popen([*_viewer_command(), str(path)])
-
-
 def view(path: str | Path) -> None:
     """Open a saved timeline in the rerun viewer."""
     subprocess.run([*_viewer_command(), str(path)], check=False)

@@ -33,6 +33,22 @@ def replace_directory(new: Path, target: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def check_target(target: str | os.PathLike, marker: str, what: str,
+                 overwrite: bool = True) -> None:
+    """Refuse ``target`` unless it is absent, empty, or an earlier output of this kind (holds
+    ``marker``; replaced only with ``overwrite``): OutputExistsError naming it. Commands call
+    it before any work, ``staged_directory`` again before it writes."""
+    target = Path(target)
+    if target.exists():
+        earlier = (target / marker).exists()
+        if earlier and not overwrite:
+            raise OutputExistsError(f"{target}: {what} is already there; pass --overwrite to "
+                                    f"replace it")
+        if not earlier and (not target.is_dir() or any(target.iterdir())):
+            raise OutputExistsError(f"{target}: exists and is not {what}; expected a new or "
+                                    f"empty folder (nothing is written over other files)")
+
+
 @contextmanager
 def staged_directory(target: str | os.PathLike, marker: str, what: str,
                      overwrite: bool = True) -> Iterator[Path]:
@@ -43,14 +59,7 @@ def staged_directory(target: str | os.PathLike, marker: str, what: str,
     with ``overwrite``); else FileExistsError naming it.
     """
     target = Path(target)
-    if target.exists():
-        earlier = (target / marker).exists()
-        if earlier and not overwrite:
-            raise OutputExistsError(f"{target}: {what} is already there; pass --overwrite to "
-                                  f"replace it")
-        if not earlier and (not target.is_dir() or any(target.iterdir())):
-            raise OutputExistsError(f"{target}: exists and is not {what}; expected a new or "
-                                  f"empty folder (nothing is written over other files)")
+    check_target(target, marker, what, overwrite)
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     try:

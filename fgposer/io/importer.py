@@ -37,9 +37,10 @@ import numpy as np
 
 from fgposer.body.segments import JOINT_NAMES, canonical_segment
 from fgposer.camera import Camera
-from fgposer.errors import FgposerError, OutputExistsError
+from fgposer.errors import FgposerError
 from fgposer.estimator.heading import parse_axis
 from fgposer.estimator.poses import POSES
+from fgposer.io.atomic import check_target
 from fgposer.io.calibration_toml import find_camera, read_cameras
 from fgposer.io.dot import read_dot_csv, read_dot_folder
 from fgposer.io.imu_csv import (
@@ -420,9 +421,7 @@ def import_recording(
         raise ImportFilesError(f"--openpose-layout {openpose_layout!r}: expected one of "
                            f"{', '.join(FILE_LAYOUTS)}")
     output = Path(output)
-    if (output / "recording.toml").exists() and not overwrite:
-        raise OutputExistsError(f"{output}: a recording is already there; pass --overwrite to "
-                              f"replace it")
+    check_target(output, "recording.toml", "a recording", overwrite)  # before any work
     report = ImportReport(output)
 
     seg_map = read_segment_mapping(mapping) if mapping is not None else None

@@ -215,6 +215,9 @@ def _print_calibration(calib) -> None:
     say(f"calibrated: hold {calib.hold_window_s[0]:.2f}-{calib.hold_window_s[1]:.2f} s "
         f"({r.get('hold_source', '?')}); pose {calib.pose}: {r.get('pose_source', '?')}; "
         f"clock offset {1e3 * calib.clock_offset_s:.1f} ms: {r.get('sync_method', 'n/a')}")
+    if "calibrated_on_s" in r:
+        lo, hi = r["calibrated_on_s"]
+        say(f"  calibrated on the take's start, {lo:.2f}-{hi:.2f} s, as live would be")
     heading = r.get("heading_source")
     if heading is not None:
         line = f"  heading: from {heading}"
@@ -323,33 +326,90 @@ def _udp_sender(spec: str, online_skeleton: float, method, rec):
                                                           method.name, rate))
 
 
+def _live_sources(args: argparse.Namespace) -> str:
+    """Which source the options name: "replay" or "live" (LSL, UDP, camera); a user's
+    mistake in combining them is one line."""
+    live = [name for name, value in (("--udp-in", args.udp_in), ("--lsl", args.lsl),
+                                     ("--camera", args.camera)) if value is not None]
+    if args.replay is not None:
+        if live:
+            raise FgposerError(f"live: --replay plays a recording; it takes no other source "
+                               f"(got {', '.join(live)})")
+        if args.log is not None:
+            raise FgposerError("--log: a replay is already a recording; --log is for live "
+                               "sources")
+        return "replay"
+    if args.udp_in is None and args.lsl is None:
+        raise FgposerError("live: expected a source: --replay REC, or IMUs from --lsl or "
+                           "--udp-in HOST:PORT (with --setup REC, and --camera for video)")
+    if args.setup is None:
+        raise FgposerError(f"{live[0]}: needs --setup REC, a recording of the same setup (its "
+                           f"subject, sensors on their segments, cameras), e.g. an import")
+    if args.speed is not None:
+        raise FgposerError("--speed: only for --replay (a live source runs at its own rate)")
+    return "live"
+
+
+def _live_online(args, rec, method, on_state):
+    """The OnlineEstimator for the options: a replay's or a setup's sensors and cameras;
+    with --camera, the setup's camera (``--camera-name``) with the detector's layout."""
+    from fgposer.detect import DETECTOR_LAYOUTS
+    from fgposer.live.online import OnlineEstimator
+
+    if args.camera is not None:
+        if args.model not in DETECTOR_LAYOUTS:
+            raise FgposerError(f"--model {args.model!r}: expected one of "
+                               f"{', '.join(DETECTOR_LAYOUTS)}")
+        name = args.camera_name or next(iter(rec.keypoints), next(iter(rec.cameras), None))
+        if name is None or name not in rec.cameras:
+            raise FgposerError(
+                f"--camera: the setup {args.setup} has no camera "
+                f"{'named ' + repr(name) if name else ''}(cameras: "
+                f"{', '.join(rec.cameras) or 'none'}); its calibration is needed")
+        cameras, layouts = {name: rec.cameras[name]}, {name: DETECTOR_LAYOUTS[args.model]}
+    elif args.replay is not None or args.udp_in is not None:
+        cameras = {c: rec.cameras[c] for c in rec.keypoints}
+        layouts = {c: track.layout for c, track in rec.keypoints.items()}
+    else:  # IMUs alone
+        cameras, layouts = {}, {}
+    if args.heading_axis is not None:
+        from fgposer.estimator.heading import parse_axis
+
+        parse_axis(args.heading_axis)
+    if args.reference is not None and args.reference not in rec.imus:
+        raise FgposerError(f"--reference {args.reference!r}: not a sensor of the setup "
+                           f"({', '.join(rec.imus)})")
+    return OnlineEstimator(method, rec.subject, rec.sensor_segments(), cameras, layouts,
+                           meta=rec.meta, clock_offset_s=_clock_offset_s(args),
+                           pose=args.pose, heading_axis=args.heading_axis,
+                           reference=args.reference, on_state=on_state)
+
+
+def _percentiles(values: list) -> tuple[float | None, float | None]:
+    return (float(np.median(values)), float(np.percentile(values, 95))) if values else \
+        (None, None)
+
+
 def _cmd_live(args: argparse.Namespace) -> int:
     import resource
     import time
 
     from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
-    from fgposer.live.replay import online_estimator_for, replay
+    from fgposer.live.replay import replay, setup_of
     from fgposer.recording import load_recording
 
-    if (args.replay is None) == (args.udp_in is None):
-        raise FgposerError("live: expected one source: --replay REC, or --udp-in HOST:PORT "
-                           "with --setup REC")
+    kind = _live_sources(args)
     if args.speed is not None and not args.speed > 0:
         raise FgposerError(f"--speed {args.speed}: expected a positive factor (1 = real time)")
-    if args.udp_in is not None:
-        from dataclasses import replace as _replace
-
-        if args.setup is None:
-            raise FgposerError("--udp-in: needs --setup REC, a recording of the same setup "
-                               "(its subject, sensors on their segments, cameras)")
-        rec = _replace(load_recording(args.setup), truth=None)
-        udp_in = _host_port(args.udp_in, "--udp-in")
-    else:
-        rec = load_recording(args.replay)
+    if args.duration is not None and not args.duration > 0:
+        raise FgposerError(f"--duration {args.duration}: expected seconds > 0")
+    rec = load_recording(args.replay) if kind == "replay" else setup_of(
+        load_recording(args.setup))
     method = load_method(args.method, lag=args.lag)
     if args.output:
         pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
+    udp_in = _host_port(args.udp_in, "--udp-in") if args.udp_in is not None else None
     sender = _udp_sender(args.udp, online_skeleton=rec.subject.height_m, method=method,
                          rec=rec) if args.udp else None
 
@@ -374,31 +434,43 @@ def _cmd_live(args: argparse.Namespace) -> int:
             sender.send(pose_message(pose.kind, pose.frame, pose.t_s, pose.T, pose.q, joints,
                                      pose.flags, latency_ms=pose.latency_ms))
 
-    online = online_estimator_for(rec, method, clock_offset_s=_clock_offset_s(args),
-                                  on_state=on_state)
-    if live_url is not None:
-        timeline = viz.TimelineStream(None, online.cameras, online.skeleton, method.name,
-                                      connect=live_url)
-    print(f"live: {online.state.value}: {online.message}", file=sys.stderr)
-    wall, cpu = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
+    online = _live_online(args, rec, method, on_state)
+    sources, raw_log, counts = [], None, {}
     try:
-        if args.udp_in is not None:
-            from fgposer.live.sources import run_udp_source
+        if kind == "live":
+            sources = _open_live_sources(args, online, udp_in)
+            if args.log is not None:
+                from fgposer.live.rawlog import RawLog
 
-            poses = []
+                raw_log = RawLog(args.log, online, name=Path(args.setup).name)
+        if live_url is not None:
+            timeline = viz.TimelineStream(None, online.cameras, online.skeleton, method.name,
+                                          connect=live_url)
+        print(f"live: {online.state.value}: {online.message}", file=sys.stderr)
+        wall, cpu = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
+        poses = []
 
-            def collect(pose) -> None:
-                poses.append(pose)
-                on_pose(pose)
+        def collect(pose) -> None:
+            poses.append(pose)
+            on_pose(pose)
 
-            counts = run_udp_source(online, *udp_in, on_pose=collect, idle_s=args.idle_s,
-                                    on_ready=lambda a: print(f"live: listening on "
-                                                             f"{a[0]}:{a[1]}", file=sys.stderr))
-            print(f"live: {counts['received']} messages, {counts['rejected']} malformed, "
-                  f"{counts['unknown']} for unknown sensors or cameras", file=sys.stderr)
+        if kind == "live":
+            from fgposer.live.sources import run_sources
+
+            counts = run_sources(online, sources, on_pose=collect, idle_s=args.idle_s,
+                                 duration_s=args.duration,
+                                 on_sample=None if raw_log is None else raw_log.sample)
+            print("live: " + ", ".join(f"{k} {v}" for k, v in counts.items()), file=sys.stderr)
         else:
-            poses = replay(rec, online, speed=args.speed, on_pose=on_pose)
+            replay(rec, online, speed=args.speed, on_pose=collect)
     finally:
+        for source in sources:
+            source.close()
+        if raw_log is not None:
+            raw_log.close()
+            print(f"live: raw log of {raw_log.lines - 1} samples in {args.log} (fgposer "
+                  f"import --live-log {args.log} -o REC turns it into a recording)",
+                  file=sys.stderr)
         if sender is not None:
             sender.close()
         if timeline is not None:
@@ -407,28 +479,78 @@ def _cmd_live(args: argparse.Namespace) -> int:
     used = resource.getrusage(resource.RUSAGE_SELF)
     cpu_s = (used.ru_utime - cpu.ru_utime) + (used.ru_stime - cpu.ru_stime)
     online_poses = [p for p in poses if p.kind == "online"]
-    latency = [p.latency_ms for p in online_poses
-               if p.latency_ms is not None and not p.catch_up]
+    live_poses = [p for p in online_poses if not p.catch_up]
+    latency = [p.latency_ms for p in live_poses if p.latency_ms is not None]
+    camera_latency = [p.camera_latency_ms for p in live_poses
+                      if p.camera_latency_ms is not None]
+    lat_median, lat_p95 = _percentiles(latency)
+    cam_median, cam_p95 = _percentiles(camera_latency)
+    span = (live_poses[-1].t_s - live_poses[0].t_s) if len(live_poses) > 1 else 0.0
     report = {
         "frames": len(online_poses),
         "dropped_frames": 0,  # every frame is estimated, late ones flagged, none skipped
-        "catch_up_frames": sum(p.catch_up for p in online_poses),  # before the calibration
+        # the burst after the calibration: every frame since the start, solved at once
+        "catch_up_frames": len(online_poses) - len(live_poses),
+        "catch_up_s": None if online.caught_up_at_s is None
+        else online.caught_up_at_s - online.running_at_s,
         "late_samples": online.late_samples,
-        "latency_ms_median": float(np.median(latency)) if latency else None,
-        "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
+        "camera_out_frames": online.synthetic_frames,
+        "latency_ms_median": lat_median, "latency_ms_p95": lat_p95,
+        "camera_latency_ms_median": cam_median, "camera_latency_ms_p95": cam_p95,
+        "camera_fps": (len(camera_latency) - 1) / span if span > 0 and camera_latency
+        else None,
         "cpu_percent": 100.0 * cpu_s / wall if wall > 0 else None,
-        "wall_s": wall, "speed": args.speed,
+        "wall_s": wall, "speed": args.speed, "counts": counts,
     }
+    timed = latency and (args.speed or kind == "live")
     print(f"live: {report['frames']} frames in {wall:.1f} s"
-          + (f", latency {report['latency_ms_median']:.1f} ms median, "
-             f"{report['latency_ms_p95']:.1f} ms p95" if latency and args.speed else "")
+          + (f", latency {lat_median:.1f} ms median, {lat_p95:.1f} ms p95" if timed else "")
+          + (f"; camera frame to pose {cam_median:.1f} ms median, {cam_p95:.1f} ms p95, "
+             f"{report['camera_fps']:.1f} fps" if camera_latency and kind == "live" else "")
           + f", CPU {report['cpu_percent']:.0f}%")
     if args.report:
         Path(args.report).write_text(json.dumps(report, indent=2))
     if args.output:
-        pipeline.write_run(args.output, rec, online.to_estimate(), timeline=not args.no_rrd)
+        out_rec = rec if kind == "replay" else online.buffered_recording()
+        pipeline.write_run(args.output, out_rec, online.to_estimate(),
+                           timeline=not args.no_rrd)
         print(f"wrote {args.output}")
-    return 0
+    return 130 if counts.get("interrupted") else 0
+
+
+def _open_live_sources(args, online, udp_in) -> list:
+    """The IMU source (--lsl or --udp-in) and the camera (--camera), opened; any that
+    cannot open is one line, and those already open are closed."""
+    sources: list = []
+    try:
+        if udp_in is not None:
+            from fgposer.live.sources import UdpSource
+
+            source = UdpSource(*udp_in)
+            sources.append(source)
+            print(f"live: listening on {source.address[0]}:{source.address[1]}",
+                  file=sys.stderr)
+        if args.lsl is not None:
+            from fgposer.live.lsl import LslImuSource
+
+            sources.append(LslImuSource(list(online.sensors), stream_prefix=args.lsl,
+                                        resolve_timeout_s=args.lsl_timeout))
+            print(f"live: LSL streams for {len(online.sensors)} sensors found",
+                  file=sys.stderr)
+        if args.camera is not None:
+            from fgposer.live.camera import CameraSource, parse_camera_spec
+
+            name = next(iter(online.cameras))
+            source = CameraSource(parse_camera_spec(args.camera), online.cameras[name],
+                                  model=args.model, models_dir=args.models_dir)
+            sources.append(source)
+            print(f"live: camera {args.camera} as {name}: {source.fps:.0f} fps, "
+                  f"{args.model} in its own process", file=sys.stderr)
+    except BaseException:
+        for source in sources:
+            source.close()
+        raise
+    return sources
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -498,6 +620,13 @@ def _detect_camera(args: argparse.Namespace, track):
 def _cmd_import(args: argparse.Namespace) -> int:
     from fgposer.io.importer import import_recording
 
+    if args.live_log is not None:
+        return _import_live_log(args)
+    for option, value in (("--height", args.height), ("--imu", args.imu)):
+        if value is None:
+            raise FgposerError(f"import: {option} is required (or --live-log FILE.jsonl, a "
+                               f"raw log of fgposer live)")
+
     rec, report = import_recording(
         args.output, args.height, args.imu, args.imu_mapping, args.keypoints or [],
         args.calibration, args.fps, columns=args.csv_columns,
@@ -527,6 +656,31 @@ def _cmd_import(args: argparse.Namespace) -> int:
     for warning in report.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     print(f"next: fgposer run {report.output} -o OUT"
+          + ("" if rec.keypoints else " --method imu-only"))
+    return 0
+
+
+def _import_live_log(args: argparse.Namespace) -> int:
+    from fgposer.live.rawlog import read_raw_log
+    from fgposer.recording import save_recording
+
+    given = [o for o, v in (("--height", args.height), ("--imu", args.imu),
+                            ("--keypoints", args.keypoints), ("--calibration", args.calibration))
+             if v]
+    if given:
+        raise FgposerError(f"--live-log: the log's setup line gives the subject, sensors and "
+                           f"cameras; drop {', '.join(given)}")
+    rec, report = read_raw_log(args.live_log)
+    save_recording(rec, args.output, overwrite=args.overwrite)
+    print(f"wrote {args.output}: {len(rec.imus)} IMUs, {len(rec.keypoints)} camera(s), "
+          f"{rec.duration_s:.1f} s, {report['samples']} samples from {args.live_log}")
+    if report["dropped_late"]:
+        print(f"warning: {report['dropped_late']} samples out of order were dropped, as live "
+              f"drops them", file=sys.stderr)
+    if report["cut_off"]:
+        print("warning: the log's last line was cut off mid-write (the session was killed); "
+              "it is left out", file=sys.stderr)
+    print(f"next: fgposer run {args.output} -o OUT"
           + ("" if rec.keypoints else " --method imu-only"))
     return 0
 
@@ -728,16 +882,43 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--replay", metavar="REC", help="play a recording as the stream")
     live.add_argument("--udp-in", metavar="HOST:PORT",
                       help="receive imu and keypoints JSON lines on HOST:PORT (docs/live.md)")
+    live.add_argument("--lsl", nargs="?", const="", metavar="PREFIX",
+                      help="IMUs from Lab Streaming Layer streams named PREFIX+sensor, or "
+                           "one stream with <sensor>_qw... channels (docs/live.md)")
+    live.add_argument("--lsl-timeout", type=float, default=5.0, metavar="S",
+                      help="with --lsl: how long to look for the streams (default 5 s)")
+    live.add_argument("--camera", metavar="0|URL|FILE",
+                      help="keypoints from a camera (device index, stream URL or video "
+                           "file), detected in their own process")
+    live.add_argument("--camera-name", metavar="NAME",
+                      help="with --camera: the setup's camera it is (default: its first)")
+    live.add_argument("--model", default="movenet-lightning",
+                      help="with --camera: the keypoint detector (default movenet-lightning)")
+    live.add_argument("--models-dir", metavar="DIR", help="with --camera: the ONNX models")
     live.add_argument("--setup", metavar="REC",
-                      help="with --udp-in: a recording of the same setup (subject, sensors on "
-                           "their segments, cameras), e.g. an earlier import")
+                      help="for live sources: a recording of the same setup (subject, "
+                           "sensors on their segments, cameras), e.g. an earlier import")
+    live.add_argument("--log", metavar="FILE.jsonl",
+                      help="for live sources: append every sample to FILE as it arrives "
+                           "(fgposer import --live-log turns it into a recording)")
     live.add_argument("--idle-s", type=float, default=2.0, metavar="S",
-                      help="with --udp-in: stop when nothing came for S seconds (default 2)")
+                      help="for live sources: stop when nothing came for S seconds "
+                           "(default 2)")
+    live.add_argument("--duration", type=float, metavar="S",
+                      help="for live sources: stop after S seconds (default: until idle or "
+                           "Ctrl-C)")
     live.add_argument("--speed", type=float, metavar="X",
                       help="replay at X times real time (default: as fast as possible)")
     live.add_argument("--method", default="fixed-lag")
     live.add_argument("--lag", type=int, metavar="L")
-    live.add_argument("--clock-offset-ms", type=float, metavar="MS")
+    live.add_argument("--clock-offset-ms", type=float, metavar="MS",
+                      help="IMU clock minus camera clock, if known (else from the stamp)")
+    live.add_argument("--pose", choices=("tpose", "npose", "auto"),
+                      help="the calibration pose held (default: the setup's, else auto)")
+    live.add_argument("--heading-axis", metavar="AXIS",
+                      help="the reference sensor's axis that points forward, e.g. -z")
+    live.add_argument("--reference", metavar="SENSOR",
+                      help="the sensor on the pelvis that carries the heading")
     live.add_argument("-o", "--output", metavar="OUT", help="write what run writes, at the end")
     live.add_argument("--no-rrd", action="store_true", help="with -o: no timeline.rrd")
     live.add_argument("--udp", metavar="HOST:PORT",
@@ -782,9 +963,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "camera. See docs/recording-format.md for how each field is read.")
     imp.add_argument("-o", "--output", required=True, metavar="REC",
                      help="the recording directory to write")
-    imp.add_argument("--height", type=float, required=True, metavar="M",
+    imp.add_argument("--height", type=float, metavar="M",
                      help="the subject's height in metres")
-    imp.add_argument("--imu", required=True, metavar="FORMAT:PATH",
+    imp.add_argument("--live-log", metavar="FILE.jsonl",
+                     help="a raw log of fgposer live (--log): its setup and samples, instead "
+                          "of --height/--imu/--keypoints")
+    imp.add_argument("--imu", metavar="FORMAT:PATH",
                      help="xsens:DIR | dot:DIR | sto:FILE | csv:DIR")
     imp.add_argument("--imu-mapping", metavar="FILE",
                      help="which sensor is on which segment: an OpenSense myIMUMappings.xml, "

@@ -17,7 +17,7 @@ from fgposer.estimator.methods import load_method
 from fgposer.estimator.run import Estimator
 from fgposer.imu import load_sensor_layout
 from fgposer.live.online import LiveState
-from fgposer.live.replay import online_estimator_for, replay
+from fgposer.live.replay import online_estimator_for, replay, setup_of
 from fgposer.recording import ImuStream, save_recording
 from fgposer.sim.cameras import cameras_for_motion
 from fgposer.sim.noise import load_noise_profile
@@ -48,10 +48,12 @@ def test_a_replay_gives_the_poses_of_run(rec, name):
         LiveState.HOLD_FOUND, LiveState.WAITING_FOR_STAMP, LiveState.RUNNING]
     calibrated_at = online.state_changes[-1][1]
     assert calibrated_at < DURATION_S - 4.0  # on the buffered start, not the whole take
-    est = Estimator(rec, method).run()  # run: calibrated on the whole take
+    est = Estimator(rec, method).run()  # run: calibrated on the start, as live
+    assert est.calibration.report["calibrated_on_s"] == \
+        online.calibration.report["calibrated_on_s"]
     T_on = _poses(poses, "online")
     assert T_on.shape == est.T_online.shape
-    assert np.abs(T_on[:, :3, 3] - est.T_online[:, :3, 3]).max() < 1e-3
+    assert np.abs(T_on[:, :3, 3] - est.T_online[:, :3, 3]).max() < 1e-6
     if method.temporal:
         T_sm = _poses(poses, "smoothed")
         assert np.abs(T_sm[:, :3, 3] - est.T_smoothed[:, :3, 3]).max() < 1e-3
@@ -106,6 +108,17 @@ def test_live_command_writes_what_run_writes(rec, tmp_path):
     assert set(report) >= {"frames", "dropped_frames", "latency_ms_median", "latency_ms_p95",
                            "cpu_percent"}
     assert report["frames"] == len(rec.keypoints["cam0"].t_s) and report["dropped_frames"] == 0
+    # `run` on the same take: the same calibration, the same online poses
+    done = subprocess.run(
+        [sys.executable, "-m", "fgposer", "run", str(tmp_path / "rec"), "--method", "full",
+         "--no-rrd", "-o", str(tmp_path / "run")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    live_csv = np.genfromtxt(tmp_path / "out" / "poses_online.csv", delimiter=",", names=True)
+    run_csv = np.genfromtxt(tmp_path / "run" / "poses_online.csv", delimiter=",", names=True)
+    assert live_csv.dtype.names == run_csv.dtype.names and len(live_csv) == len(run_csv)
+    for column in live_csv.dtype.names:
+        if column.endswith(("_x", "_y", "_z")) or column.startswith("root"):
+            assert np.nanmax(np.abs(live_csv[column] - run_csv[column])) < 1e-3, column
     bad = subprocess.run([sys.executable, "-m", "fgposer", "live"], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and "--replay" in bad.stderr
@@ -234,9 +247,10 @@ def test_samples_over_udp_give_the_poses_of_run(rec, tmp_path):
     finally:
         proc.kill()
     assert proc.returncode == 0, err
-    assert "0 malformed, 0 for unknown" in err
+    assert "unknown 0" in err and "UdpSource.rejected 0" in err
     poses = np.load(tmp_path / "out" / "poses.npz")
-    direct = Estimator(rec, load_method("full")).run()
+    # the setup's own events (hold, stamp) are not this take's: the hold is detected
+    direct = Estimator(setup_of(rec), load_method("full")).run()
     assert len(poses["t_s"]) == len(direct.t_s)
     assert np.abs(poses["T_world_pelvis_online"][:, :3, 3] - direct.T_online[:, :3, 3]).max() \
         < 1e-3

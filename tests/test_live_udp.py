@@ -353,8 +353,8 @@ def test_validate_names_the_field_and_what_was_expected(make, path, value, names
 
 
 def test_the_status_states_are_the_online_estimators():
-    # read from the source: importing fgposer.live.online loads gtsam, most of a second
-    tree = ast.parse((ROOT / "fgposer" / "live" / "online.py").read_text())
+    # read from the source: importing fgposer.estimator.startup loads gtsam, most of a second
+    tree = ast.parse((ROOT / "fgposer" / "estimator" / "startup.py").read_text())
     live_state = next(node for node in tree.body
                       if isinstance(node, ast.ClassDef) and node.name == "LiveState")
     states = tuple(node.value.value for node in live_state.body

@@ -72,3 +72,15 @@ def test_imu_only_walk_is_stable_and_flexes_like_gait(run_dir):
         hip = np.ptp(q[inside, names.index(f"{side}_hip_flexion")])
         assert 40.0 <= knee <= 85.0, (side, knee)
         assert 20.0 <= hip <= 60.0, (side, hip)
+
+
+def test_live_replay_gives_the_online_poses_of_run(run_dir):
+    """Calibrated on the start as live is (the heading from the first steps, not from the
+    whole walk), run and a replay give the same online poses on a real recording."""
+    assert main(["live", "--replay", str(run_dir / "rec"), "--method", "imu-only",
+                 "--no-rrd", "-o", str(run_dir / "live")]) == 0
+    run = np.load(run_dir / "out" / "poses.npz")
+    live = np.load(run_dir / "live" / "poses.npz")
+    key = "joint_positions_world_online"
+    assert run[key].shape == live[key].shape
+    assert np.abs(run[key] - live[key]).max() < 1e-3

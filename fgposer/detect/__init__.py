@@ -14,6 +14,10 @@ DETECTORS = {
     "blazepose-lite": lambda models_dir=None: BlazePose("lite", models_dir=models_dir),
 }
 
+# the keypoint layout each gives (fgposer.body.keypoints.LAYOUTS)
+DETECTOR_LAYOUTS = {"movenet-lightning": "coco17", "movenet-thunder": "coco17",
+                    "blazepose-full": "blazepose33", "blazepose-lite": "blazepose33"}
+
 
 def make_detector(name: str, models_dir=None):
     """The detector called ``name`` (:data:`DETECTORS`); FgposerError listing them else."""
@@ -24,5 +28,5 @@ def make_detector(name: str, models_dir=None):
     return DETECTORS[name](models_dir)
 
 
-__all__ = ["DETECTORS", "BlazePose", "MoveNet", "detect_video", "find_models_dir",
+__all__ = ["DETECTORS", "DETECTOR_LAYOUTS", "BlazePose", "MoveNet", "detect_video", "find_models_dir",
            "make_detector", "model_path"]

@@ -11,12 +11,13 @@ import numpy as np
 
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.estimator.backends import Backend, FixedLag, FrameSolution, PerFrame, Poses
-from fgposer.estimator.calibration import Calibration, calibrate
+from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import Measurements, build_measurements
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.poses import pose_angles
 from fgposer.estimator.problem import Previous, frame_factors, previous_from_pose
+from fgposer.estimator.startup import calibrate_causal
 from fgposer.factors import registry
 from fgposer.factors.frame import FrameCache
 from fgposer.geometry import angle_between
@@ -111,17 +112,15 @@ class Estimator:
                  heading_axis: str | None = None):
         """``reference``: the sensor on the pelvis that carries the subject's heading
         (default: the recording's ``meta["sensor_reference"]``, else the sensor on the
-        pelvis); ``pose`` and ``heading_axis``: see ``calibration.calibrate``."""
+        pelvis); ``pose`` and ``heading_axis``: see ``calibration.calibrate``. Without a
+        ``calibration``, the take is calibrated on its start as live does
+        (``startup.calibrate_causal``)."""
         self.rec = rec
         self.method = method
         self.skeleton = skeleton or Skeleton.from_height(rec.subject.height_m)
-        on_pelvis = [name for name, imu in rec.imus.items() if imu.segment == "pelvis"]
-        named = rec.meta.get("sensor_reference")
-        reference = reference or (named if named in rec.imus else None) or (
-            on_pelvis[0] if on_pelvis else None)
-        self.calibration = calibration or calibrate(
-            rec, self.skeleton, layout_reference=reference, clock_offset_s=clock_offset_s,
-            pose=pose, heading_axis=heading_axis)
+        self.calibration = calibration or calibrate_causal(
+            rec, self.skeleton, reference=reference, clock_offset_s=clock_offset_s, pose=pose,
+            heading_axis=heading_axis)
         self.meas: Measurements = build_measurements(rec, self.skeleton, self.calibration)
         self.cameras = {name: rec.cameras[name] for name in self.meas.keypoints}
         t = self.meas.t_s

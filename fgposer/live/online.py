@@ -5,15 +5,11 @@ buffered start of the stream as a visible state machine (:class:`LiveState`), th
 each frame as soon as every IMU has a sample past it (or has been silent for ``max_wait_s``,
 and is then missing for that frame):
 
-1. ``waiting_for_hold``: the subject should stand still in the calibration pose;
-2. ``hold_found``: a still hold has been seen and has ended;
-3. ``waiting_for_stamp``: with a camera and foot IMUs, the stream runs on for the stamp
-   search after the hold (``fgposer.estimator.sync.STAMP_SEARCH_S``); skipped otherwise;
-4. ``waiting_for_steps``, only when the reference sensor's heading is neither given nor
-   observable from the hold (a pelvis sensor not strapped z up): the first steps of walking
-   give it (``fgposer.estimator.heading``);
-5. ``running``: calibrated (``fgposer.estimator.calibration.calibrate`` on the buffer), every
-   frame since the start is estimated in order, then each new one as it becomes ready.
+(``fgposer.estimator.startup``: waiting for the hold, hold found, waiting for the stamp, or
+for the first steps when the heading needs them, then running), then estimates every frame
+since the start in order, and then each new one as it becomes ready. The calibration checks
+the buffer on a fixed grid of stream times and sees exactly the samples up to each, so it is
+the one ``run`` finds (``calibrate_causal``), whenever the samples arrived.
 
 Per frame, the measurements are exactly what ``build_measurements`` gives on the whole take
 (the same interpolation of the same samples), and the frame is solved by the same
@@ -24,7 +20,6 @@ counted (``late_samples``), never fatal.
 
 from __future__ import annotations
 
-import enum
 import time
 from dataclasses import dataclass, field, replace
 
@@ -33,31 +28,22 @@ import numpy as np
 from fgposer.body import Skeleton
 from fgposer.camera import Camera
 from fgposer.errors import FgposerError
-from fgposer.estimator.calibration import Calibration, calibrate, tpose_hold
+from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, Measurements, _sample
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.run import Estimator
-from fgposer.estimator.sync import MAX_LAG_S, STAMP_SEARCH_S, SYNC_WINDOW_S
+from fgposer.estimator.startup import LiveState, Startup, default_reference, needs_stamp
 from fgposer.geometry import quat_wxyz_to_matrix
 from fgposer.imu import nominal_sensor_position
 from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject
 
-HOLD_END_MARGIN_S = 0.5  # a hold counts as over once the stream runs this long past it
-HOLD_CHECK_EVERY_S = 0.5  # look for the hold at most this often (stream time)
+# a poll that finds at most this many frames ready is caught up with the stream: the burst
+# after the calibration (every frame since the start, and those that came meanwhile) is over
+CAUGHT_UP_FRAMES = 2
 # a camera silent this long (stream time) while the IMUs go on is out: frames go on at its
 # rate, from the IMUs alone (flagged no_keypoints), until it is back
 CAMERA_TIMEOUT_S = 0.25
-# after the hold, the stamp search and the sync's window must be in the buffer
-STAMP_TAIL_S = STAMP_SEARCH_S + MAX_LAG_S + SYNC_WINDOW_S[1] + 0.5
-
-
-class LiveState(enum.StrEnum):
-    WAITING_FOR_HOLD = "waiting_for_hold"
-    HOLD_FOUND = "hold_found"
-    WAITING_FOR_STAMP = "waiting_for_stamp"
-    WAITING_FOR_STEPS = "waiting_for_steps"  # the heading needs the first steps of walking
-    RUNNING = "running"
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,7 +60,10 @@ class LivePose:
     q: np.ndarray
     flags: int = 0
     latency_ms: float | None = None
-    catch_up: bool = False  # estimated in the burst after the calibration, not live
+    # estimated in the burst after the calibration, before the estimate first caught up
+    # with the stream (it then waits for a frame's samples): not live
+    catch_up: bool = False
+    camera_latency_ms: float | None = None  # from the frame's camera image coming in
 
 
 class _Growing:
@@ -194,29 +183,29 @@ class OnlineEstimator:
         self.meta = dict(meta or {})
         self.max_wait_s = max_wait_s
         self._on_state = on_state
-        self.state = LiveState.WAITING_FOR_HOLD
-        self.message = "stand still in the calibration pose (T-pose or N-pose)"
-        self.state_changes: list[tuple[LiveState, float, str]] = []
-        self.hold_window_s: tuple[float, float] | None = None
+        self._startup: Startup | None = None  # made once every sensor has sent a sample
         self.calibration: Calibration | None = None
         self.late_samples = 0
         self.synthetic_frames = 0  # frames made while the camera was out
         self._clock = _Growing(())
         self._periods: dict[str, tuple[float | None, int]] = {}
         self._late_pending = False
-        self._checked_at = -np.inf
         self._estimator: Estimator | None = None
         self._next_frame = 0
         self._kp_arrival: dict[str, _Growing] = {}
-        self._running_from = None  # the first frame that arrived after the calibration
+        self._caught_up = False  # since the calibration (CAUGHT_UP_FRAMES)
+        self.running_at_s: float | None = None  # perf_counter time of the calibration
+        self.caught_up_at_s: float | None = None  # and of the end of the burst after it
         self._results: list = []  # every frame's FrameResult, for to_estimate()
         self._settled: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ input
 
-    def push_imu(self, sensor: str, t_s: float, quat_wxyz, acc_m_s2=None) -> None:
+    def push_imu(self, sensor: str, t_s: float, quat_wxyz, acc_m_s2=None, *,
+                 arrival_s: float | None = None) -> None:
         """One IMU sample (t_s on the IMU clock; quat R_imuworld_sensor; acc the specific force
-        in the sensor frame, or None without accelerometer)."""
+        in the sensor frame, or None without accelerometer); ``arrival_s``: when it came in,
+        ``time.perf_counter()`` clock (default now), for the latency."""
         buf = self._imu.get(sensor)
         if buf is None:
             raise FgposerError(f"live: unknown sensor {sensor!r}; the sensors are "
@@ -234,10 +223,13 @@ class OnlineEstimator:
         if buf.acc is not None:
             buf.acc.append(np.asarray(acc_m_s2 if acc_m_s2 is not None else np.nan,
                                       dtype=float))
-        buf.arrival.append(time.perf_counter())
+        buf.arrival.append(time.perf_counter() if arrival_s is None else arrival_s)
 
-    def push_keypoints(self, camera: str, t_s: float, uv_px, conf) -> None:
-        """One camera frame's detections of the subject (camera clock)."""
+    def push_keypoints(self, camera: str, t_s: float, uv_px, conf, *,
+                       arrival_s: float | None = None) -> None:
+        """One camera frame's detections of the subject (camera clock); ``arrival_s``: when
+        the frame came in (for a camera: when it was grabbed, before the detection),
+        ``time.perf_counter()`` clock, default now."""
         if camera not in self.cameras:
             raise FgposerError(f"live: unknown camera {camera!r}; the cameras are "
                                f"{', '.join(self.cameras) or 'none'}")
@@ -251,7 +243,8 @@ class OnlineEstimator:
         t.append(float(t_s))
         uvs.append(uv)
         confs.append(np.asarray(conf, dtype=float))
-        self._kp_arrival.setdefault(camera, _Growing(())).append(time.perf_counter())
+        self._kp_arrival.setdefault(camera, _Growing(())).append(
+            time.perf_counter() if arrival_s is None else arrival_s)
 
     def _late(self, t_s: float) -> None:
         """A sample older than its stream's last one: dropped, counted, and the next frame
@@ -268,8 +261,13 @@ class OnlineEstimator:
         if self.state != LiveState.RUNNING and not self._calibrate(final):
             return []
         out: list[LivePose] = []
+        stepped = 0
         while self._frame_ready(self._next_frame, final):
             out += self._step()
+            stepped += 1
+        if not final and stepped <= CAUGHT_UP_FRAMES and not self._caught_up:
+            self._caught_up = True
+            self.caught_up_at_s = time.perf_counter()
         if final and self._estimator is not None:
             for g, T, q in self._estimator.finish():
                 self._settled[g] = (T, q)
@@ -358,98 +356,87 @@ class OnlineEstimator:
             self.synthetic_frames += 1
             t += period
 
-    def buffered_recording(self) -> Recording:
-        """Everything pushed so far, as a Recording (what the calibration reads)."""
+    @property
+    def sensors(self) -> dict[str, str]:
+        """Sensor name -> segment."""
+        return {name: buf.segment for name, buf in self._imu.items()}
+
+    # the calibration's state (fgposer.estimator.startup.Startup)
+
+    @property
+    def state(self) -> LiveState:
+        return self._startup.state if self._startup else LiveState.WAITING_FOR_HOLD
+
+    @property
+    def message(self) -> str:
+        return self._startup.message if self._startup else \
+            "stand still in the calibration pose (T-pose or N-pose)"
+
+    @property
+    def state_changes(self) -> list[tuple[LiveState, float, str]]:
+        return self._startup.state_changes if self._startup else []
+
+    @property
+    def hold_window_s(self) -> tuple[float, float] | None:
+        return self._startup.hold_window_s if self._startup else None
+
+    def buffered_recording(self, until_s: float | None = None) -> Recording | None:
+        """What was pushed so far (up to ``until_s``, IMU and camera samples on their own
+        clocks), as a Recording: what the calibration reads. None while a sensor has no
+        sample up to ``until_s``."""
         imus = {}
         for name, buf in self._imu.items():
-            if buf.t.n == 0:
-                raise FgposerError(f"live: no sample from sensor {name!r} yet")
-            imus[name] = ImuStream(buf.segment, buf.t.view(), buf.quat.view(),
-                                   None if buf.acc is None else buf.acc.view())
+            t = buf.t.view()
+            n = len(t) if until_s is None else int(np.searchsorted(t, until_s, side="right"))
+            if n == 0:
+                if until_s is None:
+                    raise FgposerError(f"live: no sample from sensor {name!r} yet")
+                return None
+            imus[name] = ImuStream(buf.segment, t[:n], buf.quat.view()[:n],
+                                   None if buf.acc is None else buf.acc.view()[:n])
         keypoints = {}
         for camera, (t, uv, conf) in self._kp.items():
             from fgposer.body.keypoints import LAYOUTS
 
-            layout = LAYOUTS[self.layouts[camera]]
-            keypoints[camera] = KeypointTrack(layout.name, layout.names, t.view(), uv.view(),
-                                              conf.view())
+            t = t.view()
+            n = len(t) if until_s is None else int(np.searchsorted(t, until_s, side="right"))
+            if n:
+                layout = LAYOUTS[self.layouts[camera]]
+                keypoints[camera] = KeypointTrack(layout.name, layout.names, t[:n],
+                                                  uv.view()[:n], conf.view()[:n])
         cameras = {c: self.cameras[c] for c in keypoints}
         return Recording("live", self.subject, imus, cameras, keypoints, meta=self.meta)
 
     def _latest_s(self) -> float:
         ends = [b.t.data[b.t.n - 1] for b in self._imu.values() if b.t.n]
-        return min(ends) if ends else -np.inf
+        return min(ends) if len(ends) == len(self._imu) else -np.inf
 
     def _calibrate(self, final: bool) -> bool:
-        """Advance the state machine; True once running."""
+        """Advance the calibration's state machine; True once running."""
         latest = self._latest_s()
-        if not np.isfinite(latest) or any(b.t.n == 0 for b in self._imu.values()):
+        if not np.isfinite(latest):
+            if final:
+                silent = [n for n, b in self._imu.items() if b.t.n == 0]
+                raise FgposerError(f"live: the stream ended without a sample from sensor(s) "
+                                   f"{', '.join(silent)}")
             return False
-        if self.state == LiveState.WAITING_FOR_HOLD:
-            if latest - self._checked_at < HOLD_CHECK_EVERY_S and not final:
-                return False
-            self._checked_at = latest
-            try:
-                window, _ = tpose_hold(self.buffered_recording(), 1.0,
-                                       self._options["clock_offset_s"] or 0.0)
-            except ValueError:
-                return False
-            if window[1] > latest - HOLD_END_MARGIN_S and not final:
-                return False  # still holding
-            self.hold_window_s = window
-            self._set(LiveState.HOLD_FOUND, latest,
-                      f"hold found ({window[0]:.1f}-{window[1]:.1f} s)")
-        if self.state == LiveState.HOLD_FOUND and self._needs_stamp():
-            self._set(LiveState.WAITING_FOR_STAMP, latest,
-                      "stamp a foot once, then walk (the camera-IMU sync is taken from it)")
-        if self.state == LiveState.WAITING_FOR_STAMP and not final \
-                and latest < self.hold_window_s[1] + STAMP_TAIL_S:
+        if self._startup is None:
+            sensors = {n: b.segment for n, b in self._imu.items()}
+            self._startup = Startup(
+                self.skeleton, reference=default_reference(sensors, self.meta,
+                                                           self._options["reference"]),
+                stamp=needs_stamp(sensors, {n: b.acc is not None for n, b in self._imu.items()},
+                                  bool(self.cameras), self._options["clock_offset_s"]),
+                clock_offset_s=self._options["clock_offset_s"], pose=self._options["pose"],
+                heading_axis=self._options["heading_axis"], on_state=self._on_state)
+        first = min(b.t.data[0] for b in self._imu.values())
+        calib = self._startup.advance(self.buffered_recording, first, latest, final)
+        if calib is None:
             return False
-        if self.state == LiveState.WAITING_FOR_STEPS and not final \
-                and latest - self._checked_at < HOLD_CHECK_EVERY_S:
-            return False
-        self._checked_at = latest
-        rec = self.buffered_recording()
-        try:
-            self.calibration = calibrate(rec, self.skeleton,
-                                         layout_reference=self._reference(),
-                                         clock_offset_s=self._options["clock_offset_s"],
-                                         pose=self._options["pose"],
-                                         heading_axis=self._options["heading_axis"])
-        except FgposerError as err:
-            if final or "which way the subject faces" not in str(err):
-                raise
-            if self.state != LiveState.WAITING_FOR_STEPS:
-                self._set(LiveState.WAITING_FOR_STEPS, latest,
-                          "walk a few steps straight ahead: the heading comes from them")
-            return False
-        self._start(rec)
-        self._running_from = len(self._frame_times())
-        self._set(LiveState.RUNNING, latest,
-                  f"calibrated on {rec.duration_s:.1f} s; clock offset "
-                  f"{1e3 * self.calibration.clock_offset_s:.0f} ms "
-                  f"({self.calibration.report.get('sync_method')})")
+        self.calibration = calib
+        self._start(self.buffered_recording())
+        self.running_at_s = time.perf_counter()
         return True
-
-    def _set(self, state: LiveState, t_s: float, message: str) -> None:
-        self.state, self.message = state, message
-        self.state_changes.append((state, float(t_s), message))
-        if self._on_state is not None:
-            self._on_state(state, message)
-
-    def _needs_stamp(self) -> bool:
-        feet = [b for b in self._imu.values() if b.segment in ("l_ankle", "r_ankle", "l_foot",
-                                                              "r_foot")]
-        return bool(self.cameras) and self._options["clock_offset_s"] is None \
-            and any(b.acc is not None for b in feet)
-
-    def _reference(self) -> str | None:
-        if self._options["reference"]:
-            return self._options["reference"]
-        named = self.meta.get("sensor_reference")
-        if named in self._imu:
-            return named
-        return next((n for n, b in self._imu.items() if b.segment == "pelvis"), None)
 
     def _start(self, rec: Recording) -> None:
         skel, calib = self.skeleton, self.calibration
@@ -536,22 +523,24 @@ class OnlineEstimator:
                                      np.zeros(conf.data.shape[1:]))
         return R_wb, acc, keypoints
 
-    def _last_arrival(self, f: int, t_f: float) -> float | None:
-        """Wall time at which the last sample frame f needs arrived: its camera frame and,
-        per IMU, the first sample past it (the one the interpolation waits for)."""
-        times = []
+    def _arrivals(self, f: int, t_f: float) -> tuple[float | None, float | None]:
+        """Wall times at which the samples frame f needs arrived: the last of them (its
+        camera frame and, per IMU, the first sample past it, which the interpolation waits
+        for), and its camera frame's (None for a frame made while the camera was out)."""
+        times, frame = [], None
         camera = self._frame_camera
         if camera is not None and camera in self._kp:
             frames = self._kp[camera][0].view()
             j = int(np.searchsorted(frames, t_f))
             if j < len(frames) and frames[j] == t_f:  # a camera frame (not one made without it)
-                times.append(self._kp_arrival[camera].data[j])
+                frame = self._kp_arrival[camera].data[j]
+                times.append(frame)
         need = t_f + self.calibration.clock_offset_s
         for buf in self._imu.values():
             i = int(np.searchsorted(buf.t.view(), need))
             if i < buf.arrival.n:
                 times.append(buf.arrival.data[i])
-        return max(times) if times else None
+        return (max(times) if times else None), frame
 
     def _step(self) -> list[LivePose]:
         f = self._next_frame
@@ -565,11 +554,13 @@ class OnlineEstimator:
         for g, T, q in r.smoothed:
             self._settled[g] = (T, q)
         self._next_frame += 1
-        arrival = self._last_arrival(f, t_f)
-        latency = None if arrival is None else 1e3 * (time.perf_counter() - arrival)
+        arrival, frame = self._arrivals(f, t_f)
+        now = time.perf_counter()
         meas = self._estimator.meas
-        out = [LivePose("online", f, t_f, r.T, r.q, r.flags, latency,
-                        catch_up=f < self._running_from)]
+        out = [LivePose("online", f, t_f, r.T, r.q, r.flags,
+                        None if arrival is None else 1e3 * (now - arrival),
+                        catch_up=not self._caught_up,
+                        camera_latency_ms=None if frame is None else 1e3 * (now - frame))]
         out += [LivePose("smoothed", g, float(meas.t_s[g]), T, q) for g, T, q in r.smoothed]
         return out
 

@@ -7,9 +7,22 @@ from __future__ import annotations
 import heapq
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 
 from fgposer.live.online import LivePose, OnlineEstimator
 from fgposer.recording import Recording
+
+# what a setup recording tells a new session: where the sensors sit and how to calibrate;
+# not its own events (hold, stamp) or clock offset, which belong to that take's times
+SETUP_META_KEYS = ("calibration_pose", "reference_heading_axis", "sensor_reference",
+                   "camera_calibrated", "camera_calibration", "imu_mapping")
+
+
+def setup_of(rec: Recording) -> Recording:
+    """``rec`` as the setup of a new live session: its meta without the take's own events
+    and clock offset (``SETUP_META_KEYS``), without its truth."""
+    return replace(rec, truth=None,
+                   meta={k: v for k, v in rec.meta.items() if k in SETUP_META_KEYS})
 
 
 def events(rec: Recording) -> Iterator[tuple[float, str, str, int]]:
@@ -70,4 +83,4 @@ def replay(rec: Recording, online: OnlineEstimator, speed: float | None = None,
     return out
 
 
-__all__ = ["events", "online_estimator_for", "replay"]
+__all__ = ["SETUP_META_KEYS", "events", "online_estimator_for", "replay", "setup_of"]

@@ -495,6 +495,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
         else online.caught_up_at_s - online.running_at_s,
         "late_samples": online.late_samples,
         "camera_out_frames": online.synthetic_frames,
+        "clock_steps": [{"stream": name, "at_s": at, "step_s": step}
+                        for name, at, step in online.clock_steps],
         "latency_ms_median": lat_median, "latency_ms_p95": lat_p95,
         "camera_latency_ms_median": cam_median, "camera_latency_ms_p95": cam_p95,
         "camera_fps": (len(camera_latency) - 1) / span if span > 0 and camera_latency
@@ -508,6 +510,9 @@ def _cmd_live(args: argparse.Namespace) -> int:
           + (f"; camera frame to pose {cam_median:.1f} ms median, {cam_p95:.1f} ms p95, "
              f"{report['camera_fps']:.1f} fps" if camera_latency and kind == "live" else "")
           + f", CPU {report['cpu_percent']:.0f}%")
+    for name, at, step in online.clock_steps:
+        print(f"warning: the clock of {name} stepped {step:+.3f} s at {at:.2f} s; its samples "
+              f"were re-timed from there (frames flagged clock_step)", file=sys.stderr)
     if args.report:
         Path(args.report).write_text(json.dumps(report, indent=2))
     if args.output:

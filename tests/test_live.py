@@ -210,6 +210,48 @@ def test_a_sensor_gap_and_a_burst_of_late_packets(rec):
     assert np.isfinite(est.T_online).all()
 
 
+def _push_with_clock(rec, online, clock) -> None:
+    """Push every sample in the order they were taken, each stamped ``clock(kind, t)``: a
+    source's clock that steps while the samples keep coming at their rate."""
+    from fgposer.live.replay import events
+
+    for n, (t, kind, name, i) in enumerate(events(rec)):
+        if kind == "imu":
+            imu = rec.imus[name]
+            online.push_imu(name, clock(kind, t), imu.quat_wxyz[i], imu.acc_m_s2[i])
+        else:
+            track = rec.keypoints[name]
+            online.push_keypoints(name, clock(kind, t), track.uv_px[i], track.conf[i])
+        if n % 14 == 0:
+            online.poll()
+    online.finish()
+
+
+@pytest.mark.parametrize("stream, step_s, at_s", [("keypoints", 1.0, 8.0),
+                                                  ("imu", -3.0, 7.0)])
+def test_a_clock_step_is_found_flagged_and_re_timed(rec, stream, step_s, at_s):
+    """The camera's clock jumps 1 s ahead, or the IMU system's 3 s back (an NTP step, a
+    device reset): each stream is re-timed by the step, the frame after it is flagged
+    clock_step, and the poses go on as without it."""
+    online = online_estimator_for(rec, load_method("fixed-lag"))
+    _push_with_clock(rec, online,
+                     lambda kind, t: t + step_s if kind == stream and t >= at_s else t)
+    steps = online.clock_steps
+    streams = set(rec.keypoints) if stream == "keypoints" else set(rec.imus)
+    assert {name for name, _, _ in steps} == streams  # each stream once
+    assert len(steps) == len(streams)
+    np.testing.assert_allclose([s for _, _, s in steps], step_s, atol=0.05)
+    est = online.to_estimate()
+    assert (est.flags & Flag.CLOCK_STEP).sum() >= 1
+    assert np.isfinite(est.T_online).all()
+    assert not (est.flags[est.t_s > at_s + 1.0] & Flag.SENSOR_MISSING).any()
+    direct = Estimator(rec, load_method("fixed-lag")).run()
+    assert len(est.t_s) == len(direct.t_s)
+    after = est.t_s > at_s + 1.0
+    err = np.linalg.norm(est.T_online[after, :3, 3] - direct.T_online[after, :3, 3], axis=1)
+    assert np.median(err) < 0.02
+
+
 def test_samples_over_udp_give_the_poses_of_run(rec, tmp_path):
     """`fgposer live --udp-in`: the take sent as imu/keypoints JSON lines over 127.0.0.1
     (paced at 4x real time) gives the poses a replay gives."""

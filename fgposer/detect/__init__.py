@@ -28,5 +28,5 @@ def make_detector(name: str, models_dir=None):
     return DETECTORS[name](models_dir)
 
 
-__all__ = ["DETECTORS", "DETECTOR_LAYOUTS", "BlazePose", "MoveNet", "detect_video", "find_models_dir",
-           "make_detector", "model_path"]
+__all__ = ["DETECTORS", "DETECTOR_LAYOUTS", "BlazePose", "MoveNet", "detect_video",
+           "find_models_dir", "make_detector", "model_path"]

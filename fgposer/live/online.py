@@ -41,6 +41,9 @@ from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject
 # a poll that finds at most this many frames ready is caught up with the stream: the burst
 # after the calibration (every frame since the start, and those that came meanwhile) is over
 CAUGHT_UP_FRAMES = 2
+# a sample this far (s) from the other streams' newest, once running, is a step of its
+# source's clock (an NTP step, a device reset): the stream is re-timed onto the others'
+CLOCK_STEP_S = 0.5
 # a camera silent this long (stream time) while the IMUs go on is out: frames go on at its
 # rate, from the IMUs alone (flagged no_keypoints), until it is back
 CAMERA_TIMEOUT_S = 0.25
@@ -186,6 +189,9 @@ class OnlineEstimator:
         self._startup: Startup | None = None  # made once every sensor has sent a sample
         self.calibration: Calibration | None = None
         self.late_samples = 0
+        self.clock_steps: list[tuple[str, float, float]] = []  # (stream, its time, step s)
+        self._steps: dict[str, float] = {}
+        self._step_pending = False
         self.synthetic_frames = 0  # frames made while the camera was out
         self._clock = _Growing(())
         self._periods: dict[str, tuple[float | None, int]] = {}
@@ -210,6 +216,7 @@ class OnlineEstimator:
         if buf is None:
             raise FgposerError(f"live: unknown sensor {sensor!r}; the sensors are "
                                f"{', '.join(self._imu)}")
+        t_s = self._retime(sensor, float(t_s), 0.0, buf.t)
         if buf.t.n and t_s <= buf.t.data[buf.t.n - 1]:
             self._late(t_s)
             return
@@ -237,6 +244,8 @@ class OnlineEstimator:
         if camera not in self._kp:
             self._kp[camera] = (_Growing(()), _Growing(uv.shape), _Growing(uv.shape[:1], 0.0))
         t, uvs, confs = self._kp[camera]
+        offset = self.calibration.clock_offset_s if self.calibration is not None else 0.0
+        t_s = self._retime(camera, float(t_s), offset, t)
         if t.n and t_s <= t.data[t.n - 1]:
             self._late(t_s)
             return
@@ -245,6 +254,36 @@ class OnlineEstimator:
         confs.append(np.asarray(conf, dtype=float))
         self._kp_arrival.setdefault(camera, _Growing(())).append(
             time.perf_counter() if arrival_s is None else arrival_s)
+
+    def _retime(self, stream: str, t_s: float, offset_s: float, times: _Growing) -> float:
+        """``t_s`` with the stream's clock steps taken out.
+
+        Once running, a sample is a step of its source's clock (an NTP step, a device reset)
+        when it jumps more than ``CLOCK_STEP_S`` from its own stream's last sample, forward
+        or back, and lands more than that from the median of the other streams' newest
+        times (on the IMU clock: a camera's plus ``offset_s``). The stream is then re-timed
+        by the step (its jump less one sample period) from there on, the step is recorded (``clock_steps``) and the next frame
+        flagged CLOCK_STEP. A stream back after a gap lands where the others are, and a
+        stream delayed in transit (a Bluetooth burst) keeps its own order: neither is a step.
+        """
+        t_s -= self._steps.get(stream, 0.0)
+        if self.calibration is None or times.n == 0 \
+                or abs(t_s - times.data[times.n - 1]) <= CLOCK_STEP_S:
+            return t_s
+        newest = [buf.t.data[buf.t.n - 1] for name, buf in self._imu.items()
+                  if name != stream and buf.t.n]
+        newest += [t.data[t.n - 1] + self.calibration.clock_offset_s
+                   for name, (t, _, _) in self._kp.items() if name != stream and t.n]
+        if not newest:
+            return t_s
+        if abs(t_s + offset_s - float(np.median(newest))) <= CLOCK_STEP_S or times.n < 2:
+            return t_s
+        # the samples kept coming at their rate: the step is the jump less one period
+        step = t_s - times.data[times.n - 1] - self._period(stream, times)
+        self._steps[stream] = self._steps.get(stream, 0.0) + step
+        self.clock_steps.append((stream, t_s - step, step))
+        self._step_pending = True
+        return t_s - step
 
     def _late(self, t_s: float) -> None:
         """A sample older than its stream's last one: dropped, counted, and the next frame
@@ -550,6 +589,9 @@ class OnlineEstimator:
         if self._late_pending:
             r = replace(r, flags=r.flags | Flag.LATE_DATA)
             self._late_pending = False
+        if self._step_pending:
+            r = replace(r, flags=r.flags | Flag.CLOCK_STEP)
+            self._step_pending = False
         self._results.append(r)
         for g, T, q in r.smoothed:
             self._settled[g] = (T, q)

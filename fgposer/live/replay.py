@@ -83,4 +83,46 @@ def replay(rec: Recording, online: OnlineEstimator, speed: float | None = None,
     return out
 
 
-__all__ = ["SETUP_META_KEYS", "events", "online_estimator_for", "replay", "setup_of"]
+class ReplaySource:
+    """A recording as a live source (``fgposer.live.sources``): its samples in time order,
+    each stamped ``arrival_s`` as it is handed out; with ``speed`` only those whose time has
+    come (speed 1: real time), else ``batch`` per poll. ``done`` once all are out."""
+
+    def __init__(self, rec: Recording, speed: float | None = None, batch: int = 64):
+        self.rec, self.speed, self.batch = rec, speed, batch
+        self._events = list(events(rec))
+        self._next = 0
+        self._start: float | None = None
+        self.counts = {"sent": 0}
+        self.done = not self._events
+
+    def poll(self) -> list:
+        from fgposer.live.sources import Sample
+
+        if self._start is None:
+            self._start = time.perf_counter()
+        t0 = self._events[0][0] if self._events else 0.0
+        now = time.perf_counter()
+        out = []
+        while self._next < len(self._events) and (len(out) < self.batch if self.speed is None
+                                                  else True):
+            t, kind, name, i = self._events[self._next]
+            if self.speed is not None and (t - t0) / self.speed > now - self._start:
+                break
+            if kind == "imu":
+                imu = self.rec.imus[name]
+                out.append(Sample("imu", name, t, imu.quat_wxyz[i],
+                                  None if imu.acc_m_s2 is None else imu.acc_m_s2[i], now))
+            else:
+                track = self.rec.keypoints[name]
+                out.append(Sample("keypoints", name, t, track.uv_px[i], track.conf[i], now))
+            self._next += 1
+        self.counts["sent"] += len(out)
+        self.done = self._next == len(self._events)
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+__all__ = ["ReplaySource", "SETUP_META_KEYS", "events", "online_estimator_for", "replay", "setup_of"]

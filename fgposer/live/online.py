@@ -262,9 +262,10 @@ class OnlineEstimator:
         when it jumps more than ``CLOCK_STEP_S`` from its own stream's last sample, forward
         or back, and lands more than that from the median of the other streams' newest
         times (on the IMU clock: a camera's plus ``offset_s``). The stream is then re-timed
-        by the step (its jump less one sample period) from there on, the step is recorded (``clock_steps``) and the next frame
-        flagged CLOCK_STEP. A stream back after a gap lands where the others are, and a
-        stream delayed in transit (a Bluetooth burst) keeps its own order: neither is a step.
+        by the step (its jump less one sample period) from there on, the step is recorded
+        (``clock_steps``) and the next frame flagged CLOCK_STEP. A stream back after a gap
+        lands where the others are, and a stream delayed in transit (a Bluetooth burst)
+        keeps its own order: neither is a step.
         """
         t_s -= self._steps.get(stream, 0.0)
         if self.calibration is None or times.n == 0 \

@@ -125,4 +125,5 @@ class ReplaySource:
         pass
 
 
-__all__ = ["ReplaySource", "SETUP_META_KEYS", "events", "online_estimator_for", "replay", "setup_of"]
+__all__ = ["ReplaySource", "SETUP_META_KEYS", "events", "online_estimator_for", "replay",
+           "setup_of"]

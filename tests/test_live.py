@@ -211,17 +211,18 @@ def test_a_sensor_gap_and_a_burst_of_late_packets(rec):
 
 
 def _push_with_clock(rec, online, clock) -> None:
-    """Push every sample in the order they were taken, each stamped ``clock(kind, t)``: a
-    source's clock that steps while the samples keep coming at their rate."""
+    """Push every sample in the order they were taken, each stamped ``clock(kind, t, name)``:
+    a source's clock that steps while the samples keep coming at their rate."""
     from fgposer.live.replay import events
 
     for n, (t, kind, name, i) in enumerate(events(rec)):
         if kind == "imu":
             imu = rec.imus[name]
-            online.push_imu(name, clock(kind, t), imu.quat_wxyz[i], imu.acc_m_s2[i])
+            online.push_imu(name, clock(kind, t, name), imu.quat_wxyz[i], imu.acc_m_s2[i])
         else:
             track = rec.keypoints[name]
-            online.push_keypoints(name, clock(kind, t), track.uv_px[i], track.conf[i])
+            online.push_keypoints(name, clock(kind, t, name), track.uv_px[i],
+                                  track.conf[i])
         if n % 14 == 0:
             online.poll()
     online.finish()
@@ -235,7 +236,7 @@ def test_a_clock_step_is_found_flagged_and_re_timed(rec, stream, step_s, at_s):
     clock_step, and the poses go on as without it."""
     online = online_estimator_for(rec, load_method("fixed-lag"))
     _push_with_clock(rec, online,
-                     lambda kind, t: t + step_s if kind == stream and t >= at_s else t)
+                     lambda kind, t, _: t + step_s if kind == stream and t >= at_s else t)
     steps = online.clock_steps
     streams = set(rec.keypoints) if stream == "keypoints" else set(rec.imus)
     assert {name for name, _, _ in steps} == streams  # each stream once
@@ -246,10 +247,26 @@ def test_a_clock_step_is_found_flagged_and_re_timed(rec, stream, step_s, at_s):
     assert np.isfinite(est.T_online).all()
     assert not (est.flags[est.t_s > at_s + 1.0] & Flag.SENSOR_MISSING).any()
     direct = Estimator(rec, load_method("fixed-lag")).run()
-    assert len(est.t_s) == len(direct.t_s)
-    after = est.t_s > at_s + 1.0
-    err = np.linalg.norm(est.T_online[after, :3, 3] - direct.T_online[after, :3, 3], axis=1)
+    # while a jump waits to be confirmed the stream is out (a camera's frames go on at its
+    # rate from the IMUs): about the same frames, and the same poses after it
+    assert abs(len(est.t_s) - len(direct.t_s)) <= 1
+    after = est.t_s > at_s + 1.5
+    j = np.searchsorted(direct.t_s, est.t_s[after] - 1e-6)
+    np.testing.assert_allclose(direct.t_s[j], est.t_s[after], atol=1e-6)
+    err = np.linalg.norm(est.T_online[after, :3, 3] - direct.T_online[j, :3, 3], axis=1)
     assert np.median(err) < 0.02
+
+
+def test_a_stray_timestamp_is_not_a_clock_step(rec):
+    """One packet stamped 100 s ahead (a corrupt timestamp): held, then dropped as late when
+    its stream goes on from where it was; no step, nothing missing."""
+    online = online_estimator_for(rec, load_method("full"))
+    pelvis = rec.imus["pelvis"]
+    stray = pelvis.t_s[np.searchsorted(pelvis.t_s, 8.0)]
+    _push_with_clock(rec, online, lambda kind, t, name: t + 100.0 if (name, t) == ("pelvis", stray) else t)
+    assert online.clock_steps == [] and online.late_samples == 1
+    est = online.to_estimate()
+    assert not (est.flags[est.t_s > 8.2] & Flag.SENSOR_MISSING).any()
 
 
 def test_samples_over_udp_give_the_poses_of_run(rec, tmp_path):

@@ -30,20 +30,21 @@ from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.flags import Flag
-from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, Measurements, _sample
+from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, MAX_GAP_SAMPLES, Measurements
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.run import Estimator
 from fgposer.estimator.startup import LiveState, Startup, default_reference, needs_stamp
-from fgposer.geometry import quat_wxyz_to_matrix
+from fgposer.geometry import quat_wxyz_to_matrix, slerp_wxyz
 from fgposer.imu import nominal_sensor_position
 from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject
 
 # a poll that finds at most this many frames ready is caught up with the stream: the burst
 # after the calibration (every frame since the start, and those that came meanwhile) is over
 CAUGHT_UP_FRAMES = 2
-# a sample this far (s) from the other streams' newest, once running, is a step of its
-# source's clock (an NTP step, a device reset): the stream is re-timed onto the others'
+# a sample that jumps this far (s) from its stream's last and from the other streams' newest,
+# once running, is held: a step of its clock (re-timed) or stray packets (dropped as late)
 CLOCK_STEP_S = 0.5
+CLOCK_STEP_CONFIRM_S = 1.0  # ... once the stream has gone on from the jump this long
 # a camera silent this long (stream time) while the IMUs go on is out: frames go on at its
 # rate, from the IMUs alone (flagged no_keypoints), until it is back
 CAMERA_TIMEOUT_S = 0.25
@@ -191,6 +192,7 @@ class OnlineEstimator:
         self.late_samples = 0
         self.clock_steps: list[tuple[str, float, float]] = []  # (stream, its time, step s)
         self._steps: dict[str, float] = {}
+        self._held: dict[str, list[tuple[float, tuple]]] = {}  # a jump, until confirmed
         self._step_pending = False
         self.synthetic_frames = 0  # frames made while the camera was out
         self._clock = _Growing(())
@@ -216,21 +218,26 @@ class OnlineEstimator:
         if buf is None:
             raise FgposerError(f"live: unknown sensor {sensor!r}; the sensors are "
                                f"{', '.join(self._imu)}")
-        t_s = self._retime(sensor, float(t_s), 0.0, buf.t)
+        sample = (np.asarray(quat_wxyz, dtype=float),
+                  None if acc_m_s2 is None else np.asarray(acc_m_s2, dtype=float),
+                  time.perf_counter() if arrival_s is None else arrival_s)
+        for t, payload in self._accept(sensor, float(t_s), 0.0, buf.t, sample):
+            self._append_imu(buf, t, *payload)
+
+    def _append_imu(self, buf: _ImuBuffer, t_s: float, quat, acc, arrival_s: float) -> None:
         if buf.t.n and t_s <= buf.t.data[buf.t.n - 1]:
             self._late(t_s)
             return
-        if acc_m_s2 is not None and buf.acc is None:
+        if acc is not None and buf.acc is None:
             if buf.t.n:
                 self.late_samples += 1  # an accelerometer that appears mid-stream: ignored
                 return
             buf.acc = _Growing((3,))
-        buf.t.append(float(t_s))
-        buf.quat.append(np.asarray(quat_wxyz, dtype=float))
+        buf.t.append(t_s)
+        buf.quat.append(quat)
         if buf.acc is not None:
-            buf.acc.append(np.asarray(acc_m_s2 if acc_m_s2 is not None else np.nan,
-                                      dtype=float))
-        buf.arrival.append(time.perf_counter() if arrival_s is None else arrival_s)
+            buf.acc.append(acc if acc is not None else np.nan)
+        buf.arrival.append(arrival_s)
 
     def push_keypoints(self, camera: str, t_s: float, uv_px, conf, *,
                        arrival_s: float | None = None) -> None:
@@ -243,48 +250,71 @@ class OnlineEstimator:
         uv = np.asarray(uv_px, dtype=float)
         if camera not in self._kp:
             self._kp[camera] = (_Growing(()), _Growing(uv.shape), _Growing(uv.shape[:1], 0.0))
-        t, uvs, confs = self._kp[camera]
+            self._kp_arrival[camera] = _Growing(())
         offset = self.calibration.clock_offset_s if self.calibration is not None else 0.0
-        t_s = self._retime(camera, float(t_s), offset, t)
+        sample = (uv, np.asarray(conf, dtype=float),
+                  time.perf_counter() if arrival_s is None else arrival_s)
+        for t, payload in self._accept(camera, float(t_s), offset, self._kp[camera][0],
+                                       sample):
+            self._append_keypoints(camera, t, *payload)
+
+    def _append_keypoints(self, camera: str, t_s: float, uv, conf, arrival_s: float) -> None:
+        t, uvs, confs = self._kp[camera]
         if t.n and t_s <= t.data[t.n - 1]:
             self._late(t_s)
             return
-        t.append(float(t_s))
+        t.append(t_s)
         uvs.append(uv)
-        confs.append(np.asarray(conf, dtype=float))
-        self._kp_arrival.setdefault(camera, _Growing(())).append(
-            time.perf_counter() if arrival_s is None else arrival_s)
+        confs.append(conf)
+        self._kp_arrival[camera].append(arrival_s)
 
-    def _retime(self, stream: str, t_s: float, offset_s: float, times: _Growing) -> float:
-        """``t_s`` with the stream's clock steps taken out.
+    def _accept(self, stream: str, t_s: float, offset_s: float, times: _Growing,
+                sample: tuple) -> list[tuple[float, tuple]]:
+        """The samples to append now, re-timed: ``[(t_s, sample)]`` as a rule; ``[]`` while
+        a jump of the stream's clock waits to be confirmed; the held run once it is.
 
-        Once running, a sample is a step of its source's clock (an NTP step, a device reset)
-        when it jumps more than ``CLOCK_STEP_S`` from its own stream's last sample, forward
-        or back, and lands more than that from the median of the other streams' newest
-        times (on the IMU clock: a camera's plus ``offset_s``). The stream is then re-timed
-        by the step (its jump less one sample period) from there on, the step is recorded
-        (``clock_steps``) and the next frame flagged CLOCK_STEP. A stream back after a gap
-        lands where the others are, and a stream delayed in transit (a Bluetooth burst)
-        keeps its own order: neither is a step.
+        Once running, a sample that jumps more than ``CLOCK_STEP_S`` from its stream's last
+        one, forward or back, and lands more than that from the median of the other
+        streams' newest times (on the IMU clock: a camera's plus ``offset_s``), may be a
+        step of its source's clock (an NTP step, a device reset) or stray packets (a late
+        burst, a corrupt timestamp). It is held. When the stream goes on from where it was,
+        the held samples were stray: they are dropped as late. When it goes on from the
+        jump for ``CLOCK_STEP_CONFIRM_S``, the clock stepped: the stream is re-timed by the
+        step (the jump less one sample period) from then on, the step is recorded
+        (``clock_steps``) and the next frame flagged CLOCK_STEP. While it is held the stream
+        is silent (its frames wait ``max_wait_s``, then go on without it). A stream back
+        after a gap lands where the others are, and one delayed in transit keeps its own
+        order: neither is a jump.
         """
         t_s -= self._steps.get(stream, 0.0)
-        if self.calibration is None or times.n == 0 \
-                or abs(t_s - times.data[times.n - 1]) <= CLOCK_STEP_S:
-            return t_s
+        held = self._held.get(stream)
+        last = times.data[times.n - 1] if times.n else None
+        if held:
+            t_held = held[-1][0]
+            if t_held < t_s <= t_held + CLOCK_STEP_S:  # the jumped timeline goes on
+                held.append((t_s, sample))
+                if t_s - held[0][0] < CLOCK_STEP_CONFIRM_S:
+                    return []
+                step = held[0][0] - last - self._period(stream, times)
+                self._steps[stream] = self._steps.get(stream, 0.0) + step
+                self.clock_steps.append((stream, held[0][0] - step, step))
+                self._step_pending = True
+                del self._held[stream]
+                return [(t - step, x) for t, x in held]
+            for _ in held:  # the old timeline goes on: the held samples were stray
+                self._late(t_held)
+            del self._held[stream]
+        if self.calibration is None or last is None or times.n < 2 \
+                or abs(t_s - last) <= CLOCK_STEP_S:
+            return [(t_s, sample)]
         newest = [buf.t.data[buf.t.n - 1] for name, buf in self._imu.items()
                   if name != stream and buf.t.n]
         newest += [t.data[t.n - 1] + self.calibration.clock_offset_s
                    for name, (t, _, _) in self._kp.items() if name != stream and t.n]
-        if not newest:
-            return t_s
-        if abs(t_s + offset_s - float(np.median(newest))) <= CLOCK_STEP_S or times.n < 2:
-            return t_s
-        # the samples kept coming at their rate: the step is the jump less one period
-        step = t_s - times.data[times.n - 1] - self._period(stream, times)
-        self._steps[stream] = self._steps.get(stream, 0.0) + step
-        self.clock_steps.append((stream, t_s - step, step))
-        self._step_pending = True
-        return t_s - step
+        if not newest or abs(t_s + offset_s - float(np.median(newest))) <= CLOCK_STEP_S:
+            return [(t_s, sample)]
+        self._held[stream] = [(t_s, sample)]
+        return []
 
     def _late(self, t_s: float) -> None:
         """A sample older than its stream's last one: dropped, counted, and the next frame
@@ -485,6 +515,8 @@ class OnlineEstimator:
         offsets = np.array([nominal_sensor_position(skel, rec.imus[s].segment)
                             for s in sensors]).reshape(-1, 3)
         self._sensors = sensors
+        self._R_sensor_bone = np.array([calib.R_bone_sensor[s].T for s in sensors]
+                                       ).reshape(-1, 3, 3)
         meas = _LiveMeasurements(
             sensors, segments, offsets, tuple(skel.joint_names[j] for j in segments),
             np.array([rec.imus[s].acc_m_s2 is not None for s in sensors], dtype=bool),
@@ -532,21 +564,34 @@ class OnlineEstimator:
         return period
 
     def _rows(self, t_f: float):
-        """Frame t_f's measurements, as ``build_measurements`` computes them."""
+        """Frame t_f's measurements, as ``build_measurements`` computes them (its
+        ``_sample``: the bracketing samples, SLERP, NaN across a gap), every sensor at once."""
         calib, N = self.calibration, len(self._sensors)
-        R_wb = np.full((N, 3, 3), np.nan)
-        acc = np.full((N, 3), np.nan)
+        tq = t_f + calib.clock_offset_s
+        q0, q1 = np.ones((N, 4)), np.ones((N, 4))
+        a0, a1 = np.full((N, 3), np.nan), np.full((N, 3), np.nan)
+        u, ok = np.zeros(N), np.zeros(N, dtype=bool)
         for n, sensor in enumerate(self._sensors):
             buf = self._imu[sensor]
-            if buf.t.n < 2:
+            t = buf.t.view()
+            if len(t) < 2:
                 continue
-            q, f = _sample(np.array([t_f + calib.clock_offset_s]), buf.t.view(),
-                           buf.quat.view(), None if buf.acc is None else buf.acc.view(),
-                           self._period(sensor, buf.t))
-            if np.isfinite(q[0, 0]):
-                R_ws = calib.R_world_imuworld @ quat_wxyz_to_matrix(q[0])
-                R_wb[n] = R_ws @ calib.R_bone_sensor[sensor].T
-                acc[n] = R_ws @ f[0] + GRAVITY_WORLD_M_S2
+            i = min(max(int(np.searchsorted(t, tq)) - 1, 0), len(t) - 2)
+            t0, t1 = t[i], t[i + 1]
+            u[n] = min(max((tq - t0) / (t1 - t0), 0.0), 1.0)
+            ok[n] = t[0] - 1e-9 <= tq <= t[-1] + 1e-9 \
+                and t1 - t0 <= MAX_GAP_SAMPLES * self._period(sensor, buf.t)
+            q0[n], q1[n] = buf.quat.data[i], buf.quat.data[i + 1]
+            if buf.acc is not None:
+                a0[n], a1[n] = buf.acc.data[i], buf.acc.data[i + 1]
+        R_wb = np.full((N, 3, 3), np.nan)
+        acc = np.full((N, 3), np.nan)
+        if ok.any():
+            q = slerp_wxyz(q0[ok], q1[ok], u[ok])
+            R_ws = calib.R_world_imuworld @ quat_wxyz_to_matrix(q)
+            R_wb[ok] = R_ws @ self._R_sensor_bone[ok]
+            f = (1.0 - u[ok])[:, None] * a0[ok] + u[ok][:, None] * a1[ok]
+            acc[ok] = (R_ws @ f[..., None])[..., 0] + GRAVITY_WORLD_M_S2
         keypoints = {}
         for camera in self._estimator.meas.layout:
             tk, uv, conf = self._kp[camera]

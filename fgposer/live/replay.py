@@ -51,7 +51,9 @@ def replay(rec: Recording, online: OnlineEstimator, speed: float | None = None,
            poll_every_s: float = 1.0 / 60.0) -> list[LivePose]:
     """Push the whole recording into ``online`` and return every pose it gave (also passed
     to ``on_pose`` as they come). With ``speed`` the pushes wait for the recording's clock
-    (speed 2: twice as fast); without, they go as fast as possible."""
+    (speed 2: twice as fast), and the estimator is polled whenever they wait, as a live
+    loop polls when no sample is queued; without, they go as fast as possible and it is
+    polled every ``poll_every_s`` of stream time."""
     out: list[LivePose] = []
     start_wall, start_t = time.perf_counter(), None
     next_poll = None
@@ -67,6 +69,10 @@ def replay(rec: Recording, online: OnlineEstimator, speed: float | None = None,
             start_t, next_poll = t, t
         if speed is not None:
             delay = (t - start_t) / speed - (time.perf_counter() - start_wall)
+            if delay > 0:  # caught up with the recording's clock: the poses ready go out
+                emit(online.poll())
+                next_poll = t + poll_every_s
+                delay = (t - start_t) / speed - (time.perf_counter() - start_wall)
             if delay > 0:
                 time.sleep(delay)
         if kind == "imu":

@@ -263,7 +263,8 @@ def test_a_stray_timestamp_is_not_a_clock_step(rec):
     online = online_estimator_for(rec, load_method("full"))
     pelvis = rec.imus["pelvis"]
     stray = pelvis.t_s[np.searchsorted(pelvis.t_s, 8.0)]
-    _push_with_clock(rec, online, lambda kind, t, name: t + 100.0 if (name, t) == ("pelvis", stray) else t)
+    _push_with_clock(rec, online,
+                     lambda kind, t, name: t + 100.0 if (name, t) == ("pelvis", stray) else t)
     assert online.clock_steps == [] and online.late_samples == 1
     est = online.to_estimate()
     assert not (est.flags[est.t_s > 8.2] & Flag.SENSOR_MISSING).any()

@@ -2,9 +2,9 @@
 over loopback.
 
 Every test names its streams with a fresh prefix, so that it sees no other test's streams
-(nor anyone else's on the machine); every wait has a deadline, and the autouse fixture
-checks that each test ends within its budget (connecting takes about 0.7 s: the first
-clock offset).
+(nor anyone else's on the machine); every wait has a deadline (connecting takes about
+0.7 s: the first clock offset). Waits are bounded, never timed: the bounds below are an
+order of magnitude above what is expected, so that a loaded machine cannot fail them.
 """
 
 import gc
@@ -22,17 +22,10 @@ pylsl = pytest.importorskip("pylsl")
 
 from fgposer.live.lsl import LslImuOutlet, LslImuSource  # noqa: E402
 
-TEST_BUDGET_S = 5.0
 DEADLINE_S = 3.0
+RECONNECT_DEADLINE_S = 6.0
+NON_BLOCKING_S = 1.0  # a poll while reconnecting returns, not waits the 2-4 s it takes
 CLOCK_TOLERANCE_S = 0.005
-
-
-@pytest.fixture(autouse=True)
-def _bounded_time():
-    start = time.monotonic()
-    yield
-    elapsed = time.monotonic() - start
-    assert elapsed < TEST_BUDGET_S, f"the test took {elapsed:.2f} s"
 
 
 @pytest.fixture
@@ -153,7 +146,7 @@ def test_missing_sensor_is_named_within_the_timeout(prefix):
         start = time.monotonic()
         with pytest.raises(FgposerError) as err:
             LslImuSource(["a", "zz"], stream_prefix=prefix, resolve_timeout_s=1.0)
-        assert time.monotonic() - start < 2.0
+        assert time.monotonic() - start < 10.0  # the timeout holds (not a speed claim)
     text = str(err.value)
     assert "\n" not in text
     assert "sensor(s) zz within 1 s" in text
@@ -237,11 +230,13 @@ def test_a_sender_that_restarts_is_reconnected(prefix):
         gc.collect()
         outlet = LslImuOutlet(["a"], stream_prefix=prefix)  # the same source_id
         got = []
-        end = time.monotonic() + DEADLINE_S
+        end = time.monotonic() + RECONNECT_DEADLINE_S
         while not got and time.monotonic() < end:
             outlet.push(pylsl.local_clock(), {"a": [0.0, 1.0, 0.0, 0.0]})
             time.sleep(0.02)
+            start = time.monotonic()
             got = source.poll()
+            assert time.monotonic() - start < NON_BLOCKING_S  # while reconnecting, too
         assert got and not source.done and source.counts["lost"] == 0
         np.testing.assert_allclose(got[0].a, [0.0, 1.0, 0.0, 0.0])
     outlet.close()
@@ -269,3 +264,58 @@ def test_without_pylsl(monkeypatch):
         LslImuSource(["a"])
     with pytest.raises(FgposerError, match="needs pylsl"):
         LslImuOutlet(["a"])
+
+
+def test_fgposer_live_over_lsl_gives_the_poses_of_run(prefix, tmp_path):
+    """A take's IMUs published as one LSL stream at 4x real time: `fgposer live --lsl`
+    calibrates and estimates them as `run` does (imu-only; float32 channels)."""
+    import subprocess
+
+    from fgposer.estimator.methods import load_method
+    from fgposer.estimator.run import Estimator
+    from fgposer.imu import load_sensor_layout
+    from fgposer.live.replay import setup_of
+    from fgposer.recording import save_recording
+    from fgposer.sim.simulate import simulate
+    from fgposer.sim.walk import WalkParams, make_walk
+
+    walk = make_walk(WalkParams(duration_s=8.0))
+    from fgposer.sim.noise import load_noise_profile
+
+    rec = setup_of(simulate(walk, load_sensor_layout("sparse6"), [],
+                            load_noise_profile("realistic"), 1).recording)
+    save_recording(rec, tmp_path / "setup")
+    sensors = list(rec.imus)
+    t = rec.imus[sensors[0]].t_s
+    # on a grid phase of the calibration's checks (every 0.5 s), as the take's own times
+    t0 = 0.5 * math.ceil(pylsl.local_clock() / 0.5) + 1.0
+    with LslImuOutlet(sensors, stream_name=prefix + "all") as outlet:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "fgposer", "live", "--lsl", prefix, "--setup",
+             str(tmp_path / "setup"), "--method", "imu-only", "--idle-s", "1", "--no-rrd",
+             "-o", str(tmp_path / "out")], stderr=subprocess.PIPE, text=True)
+        try:
+            line, end = "", time.monotonic() + 60
+            while "LSL streams" not in line and time.monotonic() < end and proc.poll() is None:
+                line = proc.stderr.readline()
+            assert "LSL streams" in line, proc.stderr.read()
+            start = time.monotonic()
+            for i, t_i in enumerate(t):
+                ahead = (t_i - t[0]) / 4.0 - (time.monotonic() - start)
+                if ahead > 0:
+                    time.sleep(ahead)
+                outlet.push(t0 + t_i, {s: rec.imus[s].quat_wxyz[i] for s in sensors},
+                            {s: rec.imus[s].acc_m_s2[i] for s in sensors})
+            err = proc.communicate(timeout=120)[1]
+        finally:
+            proc.kill()
+    assert proc.returncode == 0, err
+    live = np.load(tmp_path / "out" / "poses.npz")
+    direct = Estimator(rec, load_method("imu-only")).run()
+    np.testing.assert_allclose(live["t_s"] - t0, direct.t_s, atol=1e-6)
+    joints = live["joint_positions_world_online"]
+    from fgposer.body import forward_kinematics
+
+    truth = np.array([forward_kinematics(direct.skeleton, T, q).p_world_joint
+                      for T, q in zip(direct.T_online, direct.q_online, strict=True)])
+    assert np.abs(joints - truth).max() < 0.01

@@ -218,6 +218,28 @@ def contacts_from_truth(
     return (low[:, 2] - floor_z_m <= height_m) & (speed <= speed_m_s)
 
 
+def contact_scores(contact_est: np.ndarray, contact_true: np.ndarray,
+                   valid: np.ndarray | None = None) -> dict[str, float | None]:
+    """How well an estimator's contact state (F, ...) bool matches the truth's (same shape):
+    ``precision`` (of the frames and feet it calls in contact, the share truly in contact),
+    ``recall`` (of the true contacts, the share it found), ``true_rate`` and ``est_rate``
+    (the share of foot-frames in contact), over the frames ``valid`` (F,) keeps. A ratio
+    with nothing to count is None (no contact called, or none true), never NaN."""
+    est = np.asarray(contact_est, dtype=bool)
+    true = np.asarray(contact_true, dtype=bool)
+    if est.shape != true.shape or est.ndim < 1:
+        raise FgposerError(f"contact_est: expected the shape of contact_true {true.shape}, "
+                           f"got {est.shape}")
+    valid = _check_valid(valid, len(true))
+    est, true = est[valid], true[valid]
+    hits = int((est & true).sum())
+    called, real = int(est.sum()), int(true.sum())
+    return {"precision": hits / called if called else None,
+            "recall": hits / real if real else None,
+            "true_rate": real / true.size if true.size else None,
+            "est_rate": called / est.size if est.size else None}
+
+
 def _slide_steps(sole_est, contact, point, valid) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal displacement (F-1,) m of the tracked sole point from frame f-1 to f, and
     whether each step counts (both frames in contact and valid)."""

@@ -72,6 +72,10 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     assert "frame/s" in done.stderr  # the progress bar
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["method"] == "full" and "smoothed" not in doc
+    assert doc["online"]["jitter_true_m_s3"] > 0  # the motion's own jitter, beside ours
+    # the contact state against the truth's contacts
+    assert 0.5 < doc["contact"]["precision"] <= 1 and 0.3 < doc["contact"]["recall"] <= 1
+    assert set(doc["contact"]["paper"]) == {"precision", "recall", "true_rate", "est_rate"}
     for name in ("poses.npz", "poses_online.csv", "frames.csv", "calibration.json"):
         assert (out / name).is_file()
     bad = run("run", str(rec), "--method", "nonsense", "-o", str(out))

@@ -360,3 +360,21 @@ def test_evaluate_standing_body_sliding_at_known_speed(skel):
     assert m.foot_skate_cm == pytest.approx(100 * v / rate)  # 0.5 cm per frame
     assert m.foot_skate_true_cm == pytest.approx(0.0, abs=1e-12)
     assert m.foot_slide_per_phase_cm == pytest.approx(100 * v * (n - 1) / rate)  # 30 cm
+
+
+def test_contact_scores_count_foot_frames():
+    from fgposer.errors import FgposerError
+    from fgposer.metrics import contact_scores
+
+    true = np.array([[1, 0], [1, 1], [0, 1], [0, 0]], dtype=bool)
+    est = np.array([[1, 0], [0, 1], [1, 1], [0, 0]], dtype=bool)
+    s = contact_scores(est, true)
+    assert s["precision"] == pytest.approx(3 / 4) and s["recall"] == pytest.approx(3 / 4)
+    assert s["true_rate"] == pytest.approx(4 / 8) and s["est_rate"] == pytest.approx(4 / 8)
+    keep = np.array([True, True, False, False])
+    assert contact_scores(est, true, keep) == {"precision": 1.0, "recall": 2 / 3,
+                                               "true_rate": 3 / 4, "est_rate": 2 / 4}
+    none = contact_scores(np.zeros((3, 2), bool), np.zeros((3, 2), bool))
+    assert none["precision"] is None and none["recall"] is None  # nothing to count: no NaN
+    with pytest.raises(FgposerError, match="shape"):
+        contact_scores(est[:, :1], true)

@@ -68,3 +68,19 @@ def test_tpose_prefix_holds_then_blends(bvh_dir):
     soles = full.sole_points_world("l")[hold][..., 2]
     np.testing.assert_allclose(soles, 0.0, atol=1e-9)
     assert np.all(np.diff(full.t_s) > 0)
+
+
+def test_reallusion_names_with_their_prefix(bvh_dir):
+    """The iClone / Character Creator family of bvh-train/ (CC_Base_L_Thigh, CC_Base_L_Calf,
+    twist and share bones beside them): matched with the exporter's prefix taken off."""
+    path = bvh_dir.parent / "bvh-train" / "brisk_walk_cmu07_12.bvh"
+    if not path.is_file():
+        pytest.skip(f"{path} is not there (../shared/data beside the repository)")
+    bvh = read_bvh(path, drop_lead_in=True)
+    mapping = joint_mapping(bvh)
+    assert {k: mapping[k] for k in ("pelvis", "l_hip", "l_knee", "l_ankle", "r_shoulder",
+                                    "r_elbow", "r_wrist", "spine1", "head")} == {
+        "pelvis": "CC_Base_Hip", "l_hip": "CC_Base_L_Thigh", "l_knee": "CC_Base_L_Calf",
+        "l_ankle": "CC_Base_L_Foot", "r_shoulder": "CC_Base_R_Upperarm",
+        "r_elbow": "CC_Base_R_Forearm", "r_wrist": "CC_Base_R_Hand", "spine1": "CC_Base_Waist",
+        "head": "CC_Base_Head"}

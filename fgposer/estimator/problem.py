@@ -163,6 +163,9 @@ def frame_context(cache: FrameCache, f: int, meas: Measurements, method: MethodC
         conf, lower = ctx.contact_confidence, ctx.lower_foot
         diagnostics["contact_confidence"] = np.array([conf["l"], conf["r"]])
         diagnostics["lower_foot"] = np.array([lower["l"], lower["r"]])
+        # the feet the window's contact terms hold still on the floor
+        diagnostics["feet_down"] = np.array([side in ctx.feet_down for side in ("l", "r")],
+                                            dtype=float)
         for name, w in ctx.biweights.items():
             diagnostics[f"biweight/{name}"] = w
     return ctx

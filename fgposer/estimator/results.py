@@ -19,7 +19,7 @@ from fgposer.recording import Recording
 from fgposer.timing import sample_rate_hz
 
 METRIC_KEYS = ("global_mpjpe_cm", "root_aligned_mpjpe_cm", "orientation_error_deg",
-               "jitter_m_s3")
+               "jitter_m_s3", "jitter_true_m_s3")
 
 
 def truth_frames(rec: Recording, t_s: np.ndarray) -> np.ndarray:
@@ -27,6 +27,31 @@ def truth_frames(rec: Recording, t_s: np.ndarray) -> np.ndarray:
     truth = rec.truth
     j = np.clip(np.searchsorted(truth.t_s, t_s), 1, len(truth.t_s) - 1)
     return np.where(np.abs(truth.t_s[j - 1] - t_s) <= np.abs(truth.t_s[j] - t_s), j - 1, j)
+
+
+def _contact(est: Estimate, rec: Recording, idx: np.ndarray, rate_hz: float) -> dict:
+    """The window's contact state (the feet its stationary-contact and floor terms hold
+    down, ``diagnostics["feet_down"]``) against the truth's contacts
+    (``metrics.contacts_from_truth``), both feet together and per foot; ``paper``: the
+    per-frame ground-contact term's (the lower foot, its gate's confidence at least 0.5)."""
+    from fgposer.body import forward_kinematics
+    from fgposer.metrics import contact_scores, contacts_from_truth
+
+    pose = forward_kinematics(est.skeleton, rec.truth.T_world_pelvis[idx],
+                              rec.truth.joint_angles[idx])
+    true = np.stack([contacts_from_truth(pose.points_world(*est.skeleton.sole_points(side)),
+                                         rate_hz) for side in ("l", "r")], axis=1)
+    down = np.asarray(est.diagnostics["feet_down"]) > 0
+    out = contact_scores(down, true)
+    for k, side in enumerate(("l", "r")):
+        out[side] = contact_scores(down[:, k], true[:, k])
+    out["no_foot_down_true"] = float((~true.any(axis=1)).mean())
+    out["no_foot_down_est"] = float((~down.any(axis=1)).mean())
+    # the paper's ground-contact term (Eq. 9) acts on the lower foot, weighted by the gate
+    paper = (np.asarray(est.diagnostics["lower_foot"]) > 0.5) \
+        & (np.asarray(est.diagnostics["contact_confidence"]) >= 0.5)
+    out["paper"] = contact_scores(paper, true)
+    return out
 
 
 def metrics(est: Estimate, rec: Recording) -> dict:
@@ -43,6 +68,8 @@ def metrics(est: Estimate, rec: Recording) -> dict:
                 continue
             m = evaluate(est.skeleton, T, q, T_true, q_true, segments, rate)
             out[label] = {k: float(getattr(m, k)) for k in METRIC_KEYS}
+        if "feet_down" in est.diagnostics:
+            out["contact"] = _contact(est, rec, idx, rate)
     out["speed"] = {"ms_per_frame_median": float(np.median(est.solve_ms)),
                     "ms_per_frame_p95": float(np.percentile(est.solve_ms, 95))}
     return out

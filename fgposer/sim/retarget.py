@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -41,23 +42,28 @@ _SIDE_NAMES: dict[str, tuple[str, ...]] = {
     "hip": ("{s}Thigh", "{S}UpLeg", "{S}Hip", "{s}femur", "{S}Thigh", "{S}_Thigh",
             "{S}UpperLeg", "{s}_hip", "thigh_{s}"),
     "knee": ("{s}Shin", "{S}Leg", "{S}Knee", "{s}tibia", "{S}Shin", "{S}LowerLeg",
-             "{s}_knee", "calf_{s}"),
-    "ankle": ("{s}Foot", "{S}Foot", "{S}Ankle", "{s}foot", "{s}_ankle", "foot_{s}"),
-    "toe": ("{S}ToeBase", "{S}Toe", "{s}toes", "{S}Toes", "{s}Toe", "{s}_toe", "toe_{s}"),
+             "{s}_knee", "calf_{s}", "{S}_Calf"),
+    "ankle": ("{s}Foot", "{S}Foot", "{S}Ankle", "{s}foot", "{s}_ankle", "foot_{s}",
+              "{S}_Foot"),
+    "toe": ("{S}ToeBase", "{S}Toe", "{s}toes", "{S}Toes", "{s}Toe", "{s}_toe", "toe_{s}",
+            "{S}_ToeBase"),
     "shoulder": ("{s}Shldr", "{S}Arm", "{S}UpperArm", "{s}humerus", "{S}UpArm",
-                 "{S}Shoulder", "{s}_shoulder", "upperarm_{s}"),
+                 "{S}Shoulder", "{s}_shoulder", "upperarm_{s}", "{S}_Upperarm"),
     "elbow": ("{s}ForeArm", "{S}ForeArm", "{S}Elbow", "{s}radius", "{S}LowerArm",
-              "{s}_elbow", "lowerarm_{s}"),
-    "wrist": ("{s}Hand", "{S}Hand", "{S}Wrist", "{s}hand", "{s}wrist", "{s}_wrist", "hand_{s}"),
+              "{s}_elbow", "lowerarm_{s}", "{S}_Forearm"),
+    "wrist": ("{s}Hand", "{S}Hand", "{S}Wrist", "{s}hand", "{s}wrist", "{s}_wrist", "hand_{s}",
+              "{S}_Hand"),
     "clavicle": ("{s}Collar", "{S}Collar", "{S}Shoulder", "{s}clavicle", "{S}Clavicle",
-                 "clavicle_{s}"),
+                 "clavicle_{s}", "{S}_Clavicle"),
 }
 _MIDLINE_NAMES: dict[str, tuple[str, ...]] = {
     "pelvis": ("hip", "Hips", "pelvis", "Pelvis", "root", "Root", "Hip"),
-    "spine1": ("abdomen", "LowerBack", "lowerback", "Spine", "spine", "spine_01", "Abdomen"),
-    "spine2": ("Chest", "Spine1", "spine_02", "thorax", "Spine2"),
-    "spine3": ("chest", "Chest2", "Spine1", "Spine2", "upperback", "spine_03", "Spine3"),
-    "neck": ("lowerneck", "neck", "Neck", "neck_01"),
+    "spine1": ("abdomen", "LowerBack", "lowerback", "Spine", "spine", "spine_01", "Abdomen",
+               "Waist"),
+    "spine2": ("Chest", "Spine1", "spine_02", "thorax", "Spine2", "Spine01"),
+    "spine3": ("chest", "Chest2", "Spine1", "Spine2", "upperback", "spine_03", "Spine3",
+               "Spine02"),
+    "neck": ("lowerneck", "neck", "Neck", "neck_01", "NeckTwist01"),
     "head": ("head", "Head"),
 }
 _ORDER = ("pelvis", "spine1", "spine3", "spine2", "neck", "head",
@@ -83,10 +89,18 @@ def _candidates(joint: str) -> list[str]:
     return out
 
 
+# namespace prefixes of exporters, taken off a BVH joint's name before matching (an
+# "ns:" namespace, Reallusion's CC_Base_, 3ds Max's Bip01)
+_PREFIX = re.compile(r"^(?:.*:)?(?:CC_Base_|Bip0*1[ _])?", re.IGNORECASE)
+
+
 def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None) -> dict[str, str]:
-    """Our joint name -> BVH joint name, for every joint that has a match."""
+    """Our joint name -> BVH joint name, for every joint that has a match (matched by name,
+    case-insensitively, with and without an exporter's namespace prefix)."""
     overrides = overrides or {}
     present = {name.lower(): name for name in bvh.joint_names}
+    for name in bvh.joint_names:
+        present.setdefault(_PREFIX.sub("", name).lower(), name)
     used, mapping = set(), {}
     for joint, name in overrides.items():
         if joint not in Skeleton.from_height(1.75).joint_names:

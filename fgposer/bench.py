@@ -4,8 +4,9 @@ Every sequence (the procedural walks and every CMU clip in ../shared/data/bvh) i
 with a fixed seed and the realistic profile, 13 IMUs and N cameras, calibrated once and run
 by every method: ``imu-only``, ``no-contact``, ``full-w1``, ``full`` and ``fixed-lag`` at lags
 5, 10 and 20 (online and smoothed). Sequences run in parallel processes (gtsam holds the
-GIL), and each (sequence, methods, config) result is cached as JSON, so a rerun after a
-change recomputes only what the change touched.
+GIL), or on any ``concurrent.futures`` executor such as a Dask cluster's (:func:`dask_client`),
+and each (sequence, methods, config) result is cached as JSON, so a rerun after a change
+recomputes only what the change touched.
 """
 
 from __future__ import annotations
@@ -13,13 +14,19 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 import fgposer
+from fgposer.errors import FgposerError
+
+if TYPE_CHECKING:
+    from distributed import Client
 
 METHOD_ROWS = (("imu-only", None), ("no-contact", None), ("full-w1", None), ("full", None),
                ("fixed-lag", 5), ("fixed-lag", 10), ("fixed-lag", 20))
@@ -180,9 +187,27 @@ class BenchResult:
             "### Speed (median over sequences)\n", self.speed_table()])
 
 
+def _for_worker(seq: Sequence) -> Sequence:
+    """The sequence with every file it names as an absolute path: a worker resolves relative
+    paths against its own working folder (a Dask worker's is wherever it was started)."""
+    def absolute(path: str) -> str:
+        return str(Path(path).resolve())
+
+    return replace(seq,
+                   motion=seq.motion if seq.motion.startswith("walk:") else absolute(seq.motion),
+                   weights=absolute(seq.weights) if seq.weights else None,
+                   noise=absolute(seq.noise) if Path(seq.noise).suffix else seq.noise)
+
+
 def run_suite(seqs: list[Sequence], cache_dir: str | Path, jobs: int = 2,
-              progress: Callable[[int, int], None] | None = None) -> BenchResult:
-    """Run (or read from the cache) every sequence, ``jobs`` processes at a time."""
+              progress: Callable[[int, int], None] | None = None,
+              executor: Executor | Client | None = None) -> BenchResult:
+    """Run (or read from the cache) every sequence, ``jobs`` local processes at a time, or on
+    ``executor``: any ``concurrent.futures.Executor``, or a ``dask.distributed.Client`` (run
+    through its ``get_executor()``). The caller keeps ``executor`` open and closes it.
+
+    A sequence's result does not depend on what runs it; its files (BVH clip, weights, noise
+    profile) are passed as absolute paths, which must hold on every worker."""
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict] = {}
@@ -197,8 +222,15 @@ def run_suite(seqs: list[Sequence], cache_dir: str | Path, jobs: int = 2,
     if progress:
         progress(done, len(seqs))
     if todo:
-        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(todo)))) as pool:
-            futures = {pool.submit(run_sequence, seq): seq for seq in todo}
+        with ExitStack() as stack:
+            if executor is None:
+                executor = stack.enter_context(
+                    ProcessPoolExecutor(max_workers=max(1, min(jobs, len(todo)))))
+            elif hasattr(executor, "get_executor"):  # a dask.distributed Client
+                # pure=False: a fresh task per call, never a result the cluster still holds
+                # for an equal spec whose files have changed since
+                executor = executor.get_executor(pure=False)
+            futures = {executor.submit(run_sequence, _for_worker(seq)): seq for seq in todo}
             for future in as_completed(futures):
                 seq = futures[future]
                 result = future.result()
@@ -208,6 +240,50 @@ def run_suite(seqs: list[Sequence], cache_dir: str | Path, jobs: int = 2,
                 if progress:
                     progress(done, len(seqs))
     return BenchResult([results[s.name] for s in seqs])
+
+
+def _fgposer_version() -> str:
+    return fgposer.__version__
+
+
+def dask_client(address: str, timeout_s: float = 10.0) -> Client:
+    """A ``dask.distributed.Client`` on the running scheduler at ``address``
+    (``tcp://HOST:8786``), for :func:`run_suite`; use it in a ``with`` (or close it).
+
+    Returns once a worker has joined and every worker runs this fgposer version (a result
+    from another version would enter the cache under this one's key). FgposerError, in one
+    line, if dask is not installed, nothing answers within ``timeout_s`` seconds, no worker
+    joins within ``timeout_s`` more, or a worker lacks fgposer or runs another version."""
+    try:
+        from distributed import Client
+    except ModuleNotFoundError:
+        raise FgposerError("a Dask cluster needs dask.distributed: "
+                           "pip install 'fgposer[dask]'") from None
+    try:
+        client = Client(address, timeout=timeout_s)
+    except (OSError, ValueError) as err:  # nothing listening; a malformed address
+        raise FgposerError(f"Dask scheduler {address!r}: {err}; expected a running "
+                           f"`dask scheduler` at an address like tcp://HOST:8786") from None
+    try:
+        _check_workers(client, address, timeout_s)
+    except BaseException:
+        client.close()
+        raise
+    return client
+
+
+def _check_workers(client: Client, address: str, timeout_s: float) -> None:
+    try:
+        client.wait_for_workers(1, timeout=timeout_s)
+    except TimeoutError:
+        raise FgposerError(f"Dask scheduler {address!r}: no worker joined within "
+                           f"{timeout_s:g} s; expected `dask worker {address}` running on at "
+                           f"least one machine") from None
+    for worker, got in client.run(_fgposer_version, on_error="return").items():
+        if got != fgposer.__version__:
+            found = f"fgposer {got}" if isinstance(got, str) else f"no fgposer ({got})"
+            raise FgposerError(f"Dask worker {worker}: {found}; expected fgposer "
+                               f"{fgposer.__version__}, as on this machine")
 
 
 # --------------------------------------------------------------------------- sweeps and plots

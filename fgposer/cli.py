@@ -717,39 +717,46 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    from contextlib import nullcontext
     from dataclasses import replace
 
-    from fgposer.bench import plot_sweeps, run_suite, suite, sweeps
+    from fgposer.bench import dask_client, plot_sweeps, run_suite, suite, sweeps
 
+    if args.scheduler_timeout <= 0:
+        raise FgposerError(f"--scheduler-timeout {args.scheduler_timeout}: expected seconds > 0")
     out = Path(args.output)
     counts = [int(c) for c in str(args.cameras).split(",")]
+    where = (f"on the Dask cluster at {args.scheduler}" if args.scheduler
+             else f"{args.jobs} processes")
     parts = [f"# fgposer bench{' --quick' if args.quick else ''}\n",
              f"Command: `fgposer bench {' '.join(sys.argv[2:])}`\n",
              f"Seed {args.seed}, realistic noise, 13 IMUs (TotalCapture layout); "
-             f"{platform.machine()} machine, {os.cpu_count()} cores, {args.jobs} processes.\n"]
+             f"{platform.machine()} machine, {os.cpu_count()} cores, {where}.\n"]
     everything = {}
-    for n in counts:
-        seqs = suite(args.data, quick=args.quick, cameras=n, seed=args.seed)
-        if all(s.motion.startswith("walk:") for s in seqs):
-            print(f"warning: no CMU clips in {Path(args.data) / 'bvh'}: the bench runs the "
-                  f"procedural walks only (pass --data DIR with a bvh/ folder)",
-                  file=sys.stderr)
-        if args.config:
-            seqs = [replace(s, weights=args.config) for s in seqs]
-        result = run_suite(seqs, out / "cache", jobs=args.jobs,
-                           progress=_progress(f"bench, {n} camera(s)", "sequence"))
-        everything[f"cameras_{n}"] = result.results
-        parts.append(f"\n## {n} camera(s), {len(seqs)} sequences\n\n" + result.markdown())
-    if args.figures:
-        sweep_sets = sweeps(out / "sweeps", seed=args.seed,
-                            seconds=15.0 if args.quick else 30.0)
-        results = {key: run_suite(seqs, out / "cache", jobs=args.jobs,
-                                  progress=_progress(f"sweep {key}", "sequence"))
-                   for key, seqs in sweep_sets.items()}
-        paths = plot_sweeps(results, out / "figures")
-        parts.append("\n## Figures\n\n" + "\n".join(
-            f"![{p.stem}](figures/{p.name})" for p in paths) + "\n")
-        everything["sweeps"] = {k: r.results for k, r in results.items()}
+    with (dask_client(args.scheduler, args.scheduler_timeout) if args.scheduler
+          else nullcontext()) as client:
+        for n in counts:
+            seqs = suite(args.data, quick=args.quick, cameras=n, seed=args.seed)
+            if all(s.motion.startswith("walk:") for s in seqs):
+                print(f"warning: no CMU clips in {Path(args.data) / 'bvh'}: the bench runs the "
+                      f"procedural walks only (pass --data DIR with a bvh/ folder)",
+                      file=sys.stderr)
+            if args.config:
+                seqs = [replace(s, weights=args.config) for s in seqs]
+            result = run_suite(seqs, out / "cache", jobs=args.jobs, executor=client,
+                               progress=_progress(f"bench, {n} camera(s)", "sequence"))
+            everything[f"cameras_{n}"] = result.results
+            parts.append(f"\n## {n} camera(s), {len(seqs)} sequences\n\n" + result.markdown())
+        if args.figures:
+            sweep_sets = sweeps(out / "sweeps", seed=args.seed,
+                                seconds=15.0 if args.quick else 30.0)
+            results = {key: run_suite(seqs, out / "cache", jobs=args.jobs, executor=client,
+                                      progress=_progress(f"sweep {key}", "sequence"))
+                       for key, seqs in sweep_sets.items()}
+            paths = plot_sweeps(results, out / "figures")
+            parts.append("\n## Figures\n\n" + "\n".join(
+                f"![{p.stem}](figures/{p.name})" for p in paths) + "\n")
+            everything["sweeps"] = {k: r.results for k, r in results.items()}
     text = "\n".join(parts)
     (out / "tables.md").write_text(text)
     (out / "results.json").write_text(json.dumps(everything, indent=1))
@@ -1040,7 +1047,16 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--figures", action="store_true",
                        help="also the sweeps and plots (IMUs, outliers, lag, per frame/joint)")
     bench.add_argument("--seed", type=int, default=1)
-    bench.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
+    bench.add_argument("--jobs", type=int, default=2,
+                       help="parallel local processes (default 2; not with --scheduler)")
+    bench.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the sequences on the Dask cluster whose scheduler is at "
+                            "ADDRESS (tcp://HOST:8786) instead of local processes; every "
+                            "worker needs fgposer and the files (--data, --config, -o) at the "
+                            "same paths; pip install 'fgposer[dask]'")
+    bench.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
+                       help="seconds to wait for the scheduler, then for its first worker "
+                            "(default 10)")
     bench.add_argument("--config", metavar="TOML", help="weights for every method")
     bench.add_argument("-o", "--output", default="bench-out", metavar="OUT")
     bench.set_defaults(func=_cmd_bench)

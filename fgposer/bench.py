@@ -144,10 +144,15 @@ def run_sequence(seq: Sequence) -> dict:
 class BenchResult:
     results: list[dict] = field(default_factory=list)
 
-    def table(self, key: str, label: str, digits: int = 1) -> str:
-        """Markdown: rows = methods (and smoothed), columns = sequences and the mean."""
+    def table(self, key: str, label: str, digits: int = 1, truth: str | None = None) -> str:
+        """Markdown: rows = methods (and smoothed), columns = sequences and the mean;
+        ``truth``: a first row of the true motion's value of that key (e.g. its jitter)."""
         names = [r["sequence"] for r in self.results]
         rows: dict[str, list[float]] = {}
+        if truth is not None:
+            rows["truth"] = [float(next((d["online"].get(truth, np.nan)
+                                         for d in r["methods"].values() if "online" in d),
+                                        np.nan)) for r in self.results]
         for r in self.results:
             for method, doc in r["methods"].items():
                 for part in ("online", "smoothed"):
@@ -158,8 +163,38 @@ class BenchResult:
                     rows[row][names.index(r["sequence"])] = doc[part][key]
         head = f"| {label} | " + " | ".join(names) + " | mean |\n"
         head += "| --- " * (len(names) + 2) + "|\n"
-        lines = [f"| {row} | " + " | ".join(f"{v:.{digits}f}" for v in vals)
-                 + f" | {np.nanmean(vals):.{digits}f} |" for row, vals in rows.items()]
+        lines = [f"| {row} | " + " | ".join(_cell(v, digits) for v in vals)
+                 + f" | {_cell(np.nanmean(vals) if np.isfinite(vals).any() else np.nan, digits)}"
+                 " |" for row, vals in rows.items()]
+        return head + "\n".join(lines) + "\n"
+
+    def contact_table(self) -> str:
+        """Markdown: each method's contact state against the truth's contacts (the feet
+        the window holds down; for the per-frame methods, the lower foot their
+        ground-contact term acts on), precision / recall per sequence."""
+        names = [r["sequence"] for r in self.results]
+        rows: dict[str, list[str]] = {}
+        means: dict[str, list[list[float]]] = {}
+        for r in self.results:
+            for method, doc in r["methods"].items():
+                c = doc.get("contact")
+                if c is None:
+                    continue
+                scores = c if method.startswith("fixed-lag") else c["paper"]
+                rows.setdefault(method, ["-"] * len(names))
+                rows[method][names.index(r["sequence"])] = (
+                    f"{_cell(scores['precision'], 2)} / {_cell(scores['recall'], 2)}")
+                means.setdefault(method, []).append(
+                    [np.nan if scores[k] is None else scores[k] for k in ("precision",
+                                                                          "recall")])
+        head = "| method | " + " | ".join(names) + " | mean |\n" + "| --- " * (len(names) + 2) \
+            + "|\n"
+        lines = []
+        for method, cells in rows.items():
+            table = np.array(means[method])
+            p, rc = (_cell(np.nanmean(col) if np.isfinite(col).any() else np.nan, 2)
+                     for col in table.T)
+            lines.append(f"| {method} | " + " | ".join(cells) + f" | {p} / {rc} |")
         return head + "\n".join(lines) + "\n"
 
     def speed_table(self) -> str:
@@ -183,8 +218,15 @@ class BenchResult:
             "### Orientation error of the IMU bones (deg)\n",
             self.table("orientation_error_deg", "method", 2),
             "### Root-aligned MPJPE (cm)\n", self.table("root_aligned_mpjpe_cm", "method"),
-            "### Jitter (m/s^3)\n", self.table("jitter_m_s3", "method", 0),
+            "### Jitter (m/s^3; truth: the true motion's own)\n",
+            self.table("jitter_m_s3", "method", 0, truth="jitter_true_m_s3"),
+            "### Contact against the truth's (precision / recall)\n", self.contact_table(),
             "### Speed (median over sequences)\n", self.speed_table()])
+
+
+def _cell(value, digits: int) -> str:
+    """A table cell: the number, or "-" where there is none."""
+    return "-" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
 
 
 def _for_worker(seq: Sequence) -> Sequence:

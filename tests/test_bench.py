@@ -20,6 +20,10 @@ def test_tiny_suite_runs_caches_and_tabulates(tmp_path):
     assert "| method | walk-7s | walk-circle-7s | mean |" in text
     assert "| fixed-lag L5 smoothed |" in text and "| imu-only |" in text
     assert "ms/frame median" in text
+    jitter = text.split("### Jitter")[1].split("###")[0]
+    assert "| truth |" in jitter  # the true motion's own jitter, the row to compare with
+    contact = text.split("### Contact")[1].split("###")[0]
+    assert "| fixed-lag L5 |" in contact and " / " in contact
 
 
 def test_the_suite_covers_the_clips(bvh_dir):

@@ -253,7 +253,7 @@ def test_shipped_presets_keep_their_values():
     assert (fixed.backend, fixed.solver, fixed.lag, fixed.updates_per_frame) == (
         "fixed-lag", "isam2", 10, 1)
     assert fixed.relinearize_threshold == 0.05 and fixed.max_iterations == 20
-    assert fixed.weights.imu_acceleration.enabled is True  # the trunk accelerometers
+    assert fixed.weights.imu_acceleration.enabled is False  # its cost: configs/methods
     full = load_method("full")
     assert (full.backend, full.solver, full.relative_tolerance) == ("per-frame", "lm", 1e-3)
     assert load_method("full-w1").weights.keypoints.adaptive is False

@@ -354,7 +354,7 @@ def _live_online(args, rec, method, on_state):
     """The OnlineEstimator for the options: a replay's or a setup's sensors and cameras;
     with --camera, the setup's camera (``--camera-name``) with the detector's layout."""
     from fgposer.detect import DETECTOR_LAYOUTS
-    from fgposer.live.online import OnlineEstimator
+    from fgposer.live.replay import online_estimator_for
 
     if args.camera is not None:
         if args.model not in DETECTOR_LAYOUTS:
@@ -368,8 +368,7 @@ def _live_online(args, rec, method, on_state):
                 f"{', '.join(rec.cameras) or 'none'}); its calibration is needed")
         cameras, layouts = {name: rec.cameras[name]}, {name: DETECTOR_LAYOUTS[args.model]}
     elif args.replay is not None or args.udp_in is not None:
-        cameras = {c: rec.cameras[c] for c in rec.keypoints}
-        layouts = {c: track.layout for c, track in rec.keypoints.items()}
+        cameras = layouts = None  # the recording's cameras with keypoints
     else:  # IMUs alone
         cameras, layouts = {}, {}
     if args.heading_axis is not None:
@@ -379,10 +378,10 @@ def _live_online(args, rec, method, on_state):
     if args.reference is not None and args.reference not in rec.imus:
         raise FgposerError(f"--reference {args.reference!r}: not a sensor of the setup "
                            f"({', '.join(rec.imus)})")
-    return OnlineEstimator(method, rec.subject, rec.sensor_segments(), cameras, layouts,
-                           meta=rec.meta, clock_offset_s=_clock_offset_s(args),
-                           pose=args.pose, heading_axis=args.heading_axis,
-                           reference=args.reference, on_state=on_state)
+    return online_estimator_for(rec, method, cameras, layouts,
+                                clock_offset_s=_clock_offset_s(args), pose=args.pose,
+                                heading_axis=args.heading_axis, reference=args.reference,
+                                on_state=on_state)
 
 
 def _percentiles(values: list) -> tuple[float | None, float | None]:

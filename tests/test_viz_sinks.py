@@ -17,30 +17,10 @@ from rerun.chunk import RrdReader
 
 from fgposer import viz
 from fgposer.errors import FgposerError
-from fgposer.estimator.methods import load_method
-from fgposer.estimator.run import Estimator
-from fgposer.imu import load_sensor_layout
-from fgposer.sim.cameras import cameras_for_motion
-from fgposer.sim.noise import load_noise_profile
-from fgposer.sim.simulate import simulate
-from fgposer.sim.walk import WalkParams, make_walk
 
 START_S = 30.0  # the server must listen within this
 RECEIVE_S = 30.0  # ... and have everything within this once the sender is done
 HOST = "127.0.0.1"
-
-
-@pytest.fixture(scope="module")
-def estimates():
-    walk = make_walk(WalkParams(duration_s=6.0))
-    sim = simulate(walk, load_sensor_layout("totalcapture13"), cameras_for_motion(walk, 1),
-                   load_noise_profile("realistic"), seed=3)
-    out, calibration = [], None
-    for name in ("full", "fixed-lag"):
-        estimator = Estimator(sim.recording, load_method(name), walk.skeleton, calibration)
-        calibration = estimator.calibration
-        out.append(estimator.run())
-    return sim.recording, out
 
 
 def _free_port() -> int:

@@ -31,7 +31,7 @@ import numpy as np
 
 from fgposer.camera import Camera
 from fgposer.errors import FgposerError, MissingFileError, OutputExistsError
-from fgposer.live.udp import MessageError, validate_message
+from fgposer.live.udp import MessageError, imu_message, keypoints_message, validate_message
 from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject
 
 SCHEMA_VERSION = 1
@@ -62,7 +62,7 @@ class RawLog:
         except OSError as err:
             raise FgposerError(f"--log {self.path}: cannot write it ({err.strerror})") from None
         self.lines = 0
-        self.skipped = 0  # samples with a non-finite number (the estimator drops them too)
+        self.skipped = 0  # samples the schema refuses (a non-finite number, a bad quaternion)
         self._write({
             "v": SCHEMA_VERSION, "type": "setup", "name": name,
             "subject": {"height_m": online.subject.height_m,
@@ -78,21 +78,16 @@ class RawLog:
 
     def sample(self, sample) -> None:
         """Append one ``fgposer.live.sources.Sample``."""
-        msg = {"v": SCHEMA_VERSION, "type": sample.kind, "t_s": float(sample.t_s)}
-        if sample.kind == "imu":
-            msg.update(sensor=sample.name, quat_wxyz=np.asarray(sample.a, float).tolist(),
-                       acc_m_s2=None if sample.b is None
-                       else np.asarray(sample.b, float).tolist())
-        else:
-            uv = np.asarray(sample.a, float)
-            msg.update(camera=sample.name, layout=self._layouts.get(sample.name, "coco17"),
-                       uv_px=[None if not np.isfinite(p).all() else p.tolist() for p in uv],
-                       conf=np.asarray(sample.b, float).tolist())
-        if sample.arrival_s is not None:
-            msg["arrival_s"] = float(sample.arrival_s)
-        try:
+        try:  # the schema's own builders: never a line the reader would refuse
+            if sample.kind == "imu":
+                msg = imu_message(sample.name, sample.t_s, sample.a, sample.b)
+            else:
+                msg = keypoints_message(sample.name, sample.t_s, sample.a, sample.b,
+                                        self._layouts.get(sample.name, "coco17"))
+            if sample.arrival_s is not None:
+                msg["arrival_s"] = float(sample.arrival_s)
             self._write(msg)
-        except ValueError:  # a NaN or an infinity: never a line the reader would refuse
+        except ValueError:  # a NaN, an infinity, or what the schema refuses
             self.skipped += 1
 
     def close(self) -> None:

@@ -38,12 +38,15 @@ def events(rec: Recording) -> Iterator[tuple[float, str, str, int]]:
         yield float(t), ("imu" if kind == 0 else "keypoints"), name, i
 
 
-def online_estimator_for(rec: Recording, method, **options) -> OnlineEstimator:
-    """An OnlineEstimator set up with the recording's sensors, cameras and meta."""
-    return OnlineEstimator(
-        method, rec.subject, rec.sensor_segments(),
-        {c: rec.cameras[c] for c in rec.keypoints},
-        {c: track.layout for c, track in rec.keypoints.items()}, meta=rec.meta, **options)
+def online_estimator_for(rec: Recording, method, cameras: dict | None = None,
+                         layouts: dict | None = None, **options) -> OnlineEstimator:
+    """An OnlineEstimator set up with the recording's sensors and meta, and its cameras with
+    keypoints (or ``cameras`` and their ``layouts``, e.g. a live camera's detector's)."""
+    if cameras is None:
+        cameras = {c: rec.cameras[c] for c in rec.keypoints}
+        layouts = {c: track.layout for c, track in rec.keypoints.items()}
+    return OnlineEstimator(method, rec.subject, rec.sensor_segments(), cameras, layouts,
+                           meta=rec.meta, **options)
 
 
 def replay(rec: Recording, online: OnlineEstimator, speed: float | None = None,

@@ -73,11 +73,11 @@ class Measurements:
         return None
 
 
-def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray | None,
-            period: float | None = None):
-    """Orientation (M, 4) and specific force (M, 3) at t_query, NaN where not covered (the
-    force NaN throughout without an accelerometer). ``period``: the stream's sample period
-    (default: its median spacing; the live estimator passes the one it keeps)."""
+def bracket(t_query: np.ndarray, t_s: np.ndarray, period: float | None = None):
+    """The samples around each time of ``t_query`` (M,): the index i (M,) of the one before
+    (i + 1 after), the fraction u (M,) in [0, 1] between them, and whether the stream covers
+    the time (M,) bool: inside it, and not across a gap of more than ``MAX_GAP_SAMPLES``
+    periods (``period``: the stream's; default its median spacing)."""
     i = np.clip(np.searchsorted(t_s, t_query) - 1, 0, len(t_s) - 2)
     t0, t1 = t_s[i], t_s[i + 1]
     u = np.clip((t_query - t0) / (t1 - t0), 0.0, 1.0)
@@ -85,6 +85,15 @@ def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndar
         period = sample_period(t_s, fallback=math.nan)  # one sample: nothing is covered
     covered = (t_query >= t_s[0] - 1e-9) & (t_query <= t_s[-1] + 1e-9)
     covered &= (t1 - t0) <= MAX_GAP_SAMPLES * period
+    return i, u, covered
+
+
+def _sample(t_query: np.ndarray, t_s: np.ndarray, quat: np.ndarray, acc: np.ndarray | None,
+            period: float | None = None):
+    """Orientation (M, 4) and specific force (M, 3) at t_query, NaN where not covered (the
+    force NaN throughout without an accelerometer). ``period``: the stream's sample period
+    (default: its median spacing; the live estimator passes the one it keeps)."""
+    i, u, covered = bracket(t_query, t_s, period)
     q = slerp_wxyz(quat[i], quat[i + 1], u)
     if acc is None:
         f = np.full((len(t_query), 3), np.nan)

@@ -30,7 +30,7 @@ from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.flags import Flag
-from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, MAX_GAP_SAMPLES, Measurements
+from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, Measurements, bracket
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.run import Estimator
 from fgposer.estimator.startup import LiveState, Startup, default_reference, needs_stamp
@@ -564,8 +564,8 @@ class OnlineEstimator:
         return period
 
     def _rows(self, t_f: float):
-        """Frame t_f's measurements, as ``build_measurements`` computes them (its
-        ``_sample``: the bracketing samples, SLERP, NaN across a gap), every sensor at once."""
+        """Frame t_f's measurements, as ``build_measurements`` computes them (the same
+        ``bracket`` of each sensor's samples, then SLERP), every sensor at once."""
         calib, N = self.calibration, len(self._sensors)
         tq = t_f + calib.clock_offset_s
         q0, q1 = np.ones((N, 4)), np.ones((N, 4))
@@ -576,11 +576,7 @@ class OnlineEstimator:
             t = buf.t.view()
             if len(t) < 2:
                 continue
-            i = min(max(int(np.searchsorted(t, tq)) - 1, 0), len(t) - 2)
-            t0, t1 = t[i], t[i + 1]
-            u[n] = min(max((tq - t0) / (t1 - t0), 0.0), 1.0)
-            ok[n] = t[0] - 1e-9 <= tq <= t[-1] + 1e-9 \
-                and t1 - t0 <= MAX_GAP_SAMPLES * self._period(sensor, buf.t)
+            (i,), (u[n],), (ok[n],) = bracket(np.array([tq]), t, self._period(sensor, buf.t))
             q0[n], q1[n] = buf.quat.data[i], buf.quat.data[i + 1]
             if buf.acc is not None:
                 a0[n], a1[n] = buf.acc.data[i], buf.acc.data[i + 1]

@@ -185,7 +185,9 @@ def test_a_video_file_as_a_camera(small_video):
     t = np.array([f.t_s for f in frames])
     np.testing.assert_allclose(np.diff(t), 1 / 30.0, atol=1e-9)  # the file's own times
     arrival = np.array([f.arrival_s for f in frames])
-    assert (np.diff(arrival) > 0.5 / 30).all()  # played at its rate, not as fast as it goes
+    # played at its rate, not as fast as it goes: no frame is read before its time (a loaded
+    # machine may read one late, and the next ones catch up)
+    assert (arrival >= t - 1e-3).all() and arrival[-1] - arrival[0] > 0.9 * 44 / 30
     assert abs(arrival[0] - t[0]) < 0.1  # on this process's perf_counter clock
     assert all(f.kind == "keypoints" and f.a.shape == (17, 2) for f in frames)
     assert sum((f.b > 0).any() for f in frames) > 40  # the person is found

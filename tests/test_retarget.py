@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from fgposer.io.bvh import read_bvh
+from fgposer.io.bvh import BvhMotion, read_bvh
 from fgposer.sim.protocol import prepend_tpose
-from fgposer.sim.retarget import joint_mapping, load_mapping, retarget
+from fgposer.sim.retarget import joint_mapping, load_mapping, reference_pose, retarget
+from fgposer.sim.walk import WalkParams, make_walk
 
 CLIPS = ["walk_normal_cmu05_01", "walk_start_stop_cmu131_01", "forward_jumps_turn_around_cmu01_01",
          "run_jog_cmu16_36", "dance_modern_cmu05_15", "kick_soccer_ball_cmu10_02",
@@ -84,3 +85,63 @@ def test_reallusion_names_with_their_prefix(bvh_dir):
         "l_ankle": "CC_Base_L_Foot", "r_shoulder": "CC_Base_R_Upperarm",
         "r_elbow": "CC_Base_R_Forearm", "r_wrist": "CC_Base_R_Hand", "spine1": "CC_Base_Waist",
         "head": "CC_Base_Head"}
+
+
+def _bvh_with_bone_frames(motion, C: np.ndarray) -> BvhMotion:
+    """``motion`` as a BVH figure of our own joints whose bone frames are ours turned by the
+    constant rotations ``C`` (J, 3, 3): at zero rotations it is not a standing figure (as an
+    iClone / Character Creator skeleton, each bone along its own axis) unless C is identity."""
+    skel, pose = motion.skeleton, motion.pose
+    R = pose.R_world_joint @ C  # (F, J, 3, 3) the BVH bones' world orientations
+    parents = skel.parents
+    R_local = R.copy()
+    R_local[:, 1:] = np.swapaxes(R[:, parents[1:]], -1, -2) @ R[:, 1:]
+    offsets = np.zeros((skel.n_joints, 3))
+    offsets[1:] = np.einsum("jba,jb->ja", C[parents[1:]], skel.offsets[1:])
+    return BvhMotion(name="bone-frames", joint_names=tuple(skel.joint_names), parents=parents,
+                     is_end_site=np.zeros(skel.n_joints, dtype=bool), offsets_m=offsets,
+                     rate_hz=motion.rate_hz, root_position_m=pose.p_world_joint[:, 0],
+                     R_parent_joint=R_local, unit_m=1.0, source="bone-frames.bvh")
+
+
+def test_a_figure_whose_zero_pose_is_not_standing_retargets_from_its_standing_frame():
+    """The iClone case without its data: every bone frame turned by a random rotation, so that
+    the zero pose is a jumble. The reference pose is then the motion's most standing frame,
+    and the fit recovers the walk it was made from."""
+    from scipy.spatial.transform import Rotation
+
+    walk = make_walk(WalkParams(duration_s=7.0, path="straight"))
+    walk = walk.frames(int(1.0 * walk.rate_hz), walk.n_frames)  # no T-pose frame to lean on
+    C = Rotation.random(walk.skeleton.n_joints, random_state=4).as_matrix()
+    bvh = _bvh_with_bone_frames(walk, C)
+    identity = {j: j for j in walk.skeleton.joint_names}
+    assert reference_pose(bvh, identity)[2] is not None  # not the zero pose
+    motion, report = retarget(bvh, identity)
+    assert abs(report.height_m - walk.skeleton.height_m) < 0.05
+    assert report.joint_error_cm_mean < 1.5, report
+    assert report.orientation_error_deg_mean < 3.0, report
+    err = np.linalg.norm(motion.pose.p_world_joint - walk.pose.p_world_joint, axis=-1)
+    assert np.median(err) < 0.03
+    # the same figure with untouched bone frames rests standing: the zero pose is the reference
+    assert reference_pose(_bvh_with_bone_frames(walk, np.tile(np.eye(3), (len(C), 1, 1))),
+                          identity)[2] is None
+
+
+TRAIN = ["walk_cmu07_01", "dance_sideways_steps_pirouette_cmu05_11",
+         "playground_climb_sit_dangle_legs_rock_ba_cmu01_08"]
+
+
+@pytest.mark.parametrize("clip", TRAIN)
+def test_bvh_train_iclone_clips_retarget_within_a_few_cm(bvh_dir, clip):
+    """bvh-train/ is the iClone family: its zero pose has the legs pointing up, so it is
+    referenced to a standing frame; the fit is then as close as the reported clips'."""
+    path = bvh_dir.parent / "bvh-train" / f"{clip}.bvh"
+    if not path.is_file():
+        pytest.skip(f"{path} is not there (../shared/data beside the repository)")
+    bvh = read_bvh(path, drop_lead_in=True)
+    bvh = bvh.frames(0, int(8 * bvh.rate_hz))
+    motion, report = retarget(bvh)
+    assert 1.6 < report.height_m < 1.95
+    assert report.joint_error_cm_mean < 5.0 and report.joint_error_cm_p95 < 9.0
+    assert report.orientation_error_deg_mean < 10.0
+    assert report.floor_tilt_deg < 3.0

@@ -8,10 +8,14 @@
    keep their regularised angles.
 2. **Body.** Our Skeleton is built for the BVH figure: height from its head-to-ankle span,
    limb segments scaled to the BVH's own lengths (``Skeleton.from_height(segment_scale=...)``).
-3. **Rest alignment.** At the BVH's zero pose each matched bone points along the BVH's rest
+3. **Rest alignment.** In the BVH's reference pose each matched bone points along some
    direction; the constant rotation ``D_j`` taking our T-pose bone onto it (smallest rotation
    of the bone direction, after the figure's facing) relates the frames for all time:
-   ``R_world_ourbone(t) = R_world_bvhbone(t) @ D_j``.
+   ``R_world_ourbone(t) = R_world_bvhbone(t) @ D_j``. The reference pose is the zero pose
+   when the figure stands in it (every family that rests in a T- or A-pose); a skeleton whose
+   zero pose is not a standing figure (iClone / Character Creator: each bone along its own
+   +Y, the legs pointing up) is referenced to its most upright, straight-legged frame
+   (:func:`reference_pose`).
 4. **Fit.** Per frame, damped Gauss-Newton on the root pose and the 47 joint angles matches
    those bone orientations and the matched joint positions, warm-started from the previous
    frame, with our analytic FK Jacobians.
@@ -155,9 +159,37 @@ def _child_of(skel: Skeleton, joint: int) -> int | None:
     return skel.joint_names.index(table[name]) if name in table else None
 
 
-def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str]) -> Skeleton:
-    """Our Skeleton sized to the BVH figure (height and limb lengths)."""
+def _standing_score(p: np.ndarray, idx: dict[str, int]) -> np.ndarray:
+    """How far (F,) poses ``p`` (F, J, 3) are from standing: 0 when both legs are straight and
+    vertical and the trunk is upright; each term is 1 - cos of a bone against the vertical."""
+    def cos_down(a: str, b: str) -> np.ndarray:
+        v = p[:, idx[b]] - p[:, idx[a]]
+        return -v[:, 2] / np.maximum(np.linalg.norm(v, axis=-1), 1e-9)
+    score = sum(1.0 - cos_down(f"{s}_{a}", f"{s}_{b}") for s in ("l", "r")
+                for a, b in (("hip", "knee"), ("knee", "ankle")))
+    if "head" in idx:
+        score = score + (1.0 + cos_down("pelvis", "head"))
+    return score
+
+
+def reference_pose(bvh: BvhMotion, mapping: dict[str, str]
+                   ) -> tuple[np.ndarray, np.ndarray, int | None]:
+    """The BVH pose our T-pose is aligned to: ``(R_world (J, 3, 3), p_world (J, 3) root at the
+    origin, frame)``. The zero pose (frame None) when the figure stands in it (both legs within
+    25 degrees of straight down, the head above the pelvis), else the motion's most standing
+    frame by :func:`_standing_score`."""
+    idx = {ours: bvh.index(theirs) for ours, theirs in mapping.items()}
     rest = bvh.rest_positions()
+    if _standing_score(rest[None], idx)[0] < 4 * (1 - np.cos(np.radians(25))):
+        return np.broadcast_to(np.eye(3), (bvh.n_joints, 3, 3)), rest, None
+    R, p = bvh.forward()
+    frame = int(np.argmin(_standing_score(p, idx)))
+    return R[frame], p[frame] - p[frame, 0], frame
+
+
+def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str]) -> Skeleton:
+    """Our Skeleton sized to the BVH figure (height and limb lengths) in its reference pose."""
+    rest = reference_pose(bvh, mapping)[1]
     pos = {ours: rest[bvh.index(theirs)] for ours, theirs in mapping.items()}
     ankle_z = 0.5 * (pos["l_ankle"][2] + pos["r_ankle"][2])
     if "head" in pos:
@@ -212,8 +244,9 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def rest_alignment(skel: Skeleton, bvh: BvhMotion,
                    mapping: dict[str, str]) -> dict[int, np.ndarray]:
-    """Our joint index -> D_j (3, 3): our bone's world orientation in the BVH's zero pose."""
-    rest = bvh.rest_positions()
+    """Our joint index -> D_j (3, 3), with ``R_world_ourbone = R_world_bvhbone @ D_j``: our
+    bone's orientation in the BVH bone's frame, taken in the BVH's :func:`reference_pose`."""
+    R_ref, rest, _ = reference_pose(bvh, mapping)
     ours_rest = forward_kinematics(skel, np.eye(4), skel.zero_pose()).p_world_joint
     pos = {o: rest[bvh.index(t)] for o, t in mapping.items()}
     # facing: the rotation about z taking our left (+y) onto the BVH's right-to-left hips
@@ -225,14 +258,14 @@ def rest_alignment(skel: Skeleton, bvh: BvhMotion,
         j = skel.joint_index(ours)
         child = _child_of(skel, j)
         if child is None or skel.joint_names[child] not in pos:
-            D[j] = Y
+            D[j] = R_ref[bvh.index(mapping[ours])].T @ Y
             continue
         mine = Y @ (ours_rest[child] - ours_rest[j])
         theirs = pos[skel.joint_names[child]] - pos[ours]
         if np.linalg.norm(theirs) < 1e-3:  # the BVH puts both joints at one place
-            D[j] = Y
+            D[j] = R_ref[bvh.index(mapping[ours])].T @ Y
             continue
-        D[j] = _smallest_rotation(mine, theirs) @ Y
+        D[j] = R_ref[bvh.index(mapping[ours])].T @ _smallest_rotation(mine, theirs) @ Y
     return D
 
 
@@ -347,6 +380,10 @@ def _apply_rot(meta: dict, R_world: np.ndarray) -> np.ndarray:
     return R @ R_world
 
 
+MIN_FLOOR_SPAN_M = 0.12  # s.d. of the contact points along a direction to fit its slope:
+# a straight walk or run puts its feet within 0.1 m of its line
+
+
 def level_on_floor(motion: Motion, contact_quantile: float = 0.3
                    ) -> tuple[Motion, float, float]:
     """Fit the floor to the lowest sole points of the feet while they are down, rotate it
@@ -370,9 +407,15 @@ def level_on_floor(motion: Motion, contact_quantile: float = 0.3
     if len(pts) < 10:  # no usable contacts (a flight-only clip): only shift
         pts = np.concatenate(lows)
         pts = pts[pts[:, 2] <= np.quantile(pts[:, 2], 0.05)]
-    # plane z = a x + b y + c by least squares on the contact points
-    A = np.c_[pts[:, 0], pts[:, 1], np.ones(len(pts))]
-    a, b, c = np.linalg.lstsq(A, pts[:, 2], rcond=None)[0]
+    # plane z = a x + b y + c by least squares on the contact points, its slope fitted only
+    # along the directions the points span: a straight walk's points lie on two lines 0.2 m
+    # apart, where a 1 cm difference between the retargeted feet would read as a 3 degree tilt
+    centre = pts[:, :2].mean(axis=0)
+    spread, axes = np.linalg.eigh(np.cov((pts[:, :2] - centre).T))
+    spans = axes[:, np.sqrt(np.maximum(spread, 0.0)) >= MIN_FLOOR_SPAN_M]  # (2, k)
+    A = np.c_[(pts[:, :2] - centre) @ spans, np.ones(len(pts))]
+    coef = np.linalg.lstsq(A, pts[:, 2], rcond=None)[0]
+    a, b = spans @ coef[:-1] if spans.shape[1] else (0.0, 0.0)
     normal = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
     R = _smallest_rotation(normal, np.array([0.0, 0.0, 1.0]))
     rx, ry, _ = log_so3(R)

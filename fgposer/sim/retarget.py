@@ -242,10 +242,21 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return exp_so3(axis / s * np.arctan2(s, c))
 
 
+_TRUNK = ("spine1", "spine2", "spine3")
+
+
 def rest_alignment(skel: Skeleton, bvh: BvhMotion,
                    mapping: dict[str, str]) -> dict[int, np.ndarray]:
     """Our joint index -> D_j (3, 3), with ``R_world_ourbone = R_world_bvhbone @ D_j``: our
-    bone's orientation in the BVH bone's frame, taken in the BVH's :func:`reference_pose`."""
+    bone's orientation in the BVH bone's frame, taken in the BVH's :func:`reference_pose`.
+
+    In the reference pose our figure is taken to be in its T-pose except where the BVH's bones
+    point elsewhere: each limb bone is turned onto its BVH bone's direction by the smallest
+    rotation (after the figure's facing); the spine bones all take the turn of the whole trunk
+    (pelvis to neck), so that the reference's spinal curve reads as a neutral spine (families
+    split the spine at different heights); a bone without a direction of its own (the pelvis,
+    the hands, the toes, the head) keeps its parent's turn, i.e. a neutral joint there.
+    """
     R_ref, rest, _ = reference_pose(bvh, mapping)
     ours_rest = forward_kinematics(skel, np.eye(4), skel.zero_pose()).p_world_joint
     pos = {o: rest[bvh.index(t)] for o, t in mapping.items()}
@@ -253,20 +264,31 @@ def rest_alignment(skel: Skeleton, bvh: BvhMotion,
     left = pos["l_hip"] - pos["r_hip"]
     yaw = np.arctan2(left[1], left[0]) - np.pi / 2
     Y = exp_so3(np.array([0.0, 0.0, yaw]))
-    D = {}
-    for ours in mapping:
-        j = skel.joint_index(ours)
-        child = _child_of(skel, j)
-        if child is None or skel.joint_names[child] not in pos:
-            D[j] = R_ref[bvh.index(mapping[ours])].T @ Y
-            continue
-        mine = Y @ (ours_rest[child] - ours_rest[j])
-        theirs = pos[skel.joint_names[child]] - pos[ours]
+
+    def turn(a: str, b: str) -> np.ndarray | None:
+        """The smallest rotation taking our a->b (after facing) onto the BVH's a->b."""
+        if a not in pos or b not in pos:
+            return None
+        mine = Y @ (ours_rest[skel.joint_index(b)] - ours_rest[skel.joint_index(a)])
+        theirs = pos[b] - pos[a]
         if np.linalg.norm(theirs) < 1e-3:  # the BVH puts both joints at one place
-            D[j] = R_ref[bvh.index(mapping[ours])].T @ Y
-            continue
-        D[j] = R_ref[bvh.index(mapping[ours])].T @ _smallest_rotation(mine, theirs) @ Y
-    return D
+            return None
+        return _smallest_rotation(mine, theirs) @ Y
+
+    trunk = turn("pelvis", "neck")
+    A: dict[int, np.ndarray] = {}  # our bone's world orientation in the reference pose
+    for j in range(skel.n_joints):  # parents first
+        name, parent = skel.joint_names[j], skel.parents[j]
+        own = None
+        if name in _TRUNK:
+            own = trunk
+        elif (child := _child_of(skel, j)) is not None:
+            own = turn(name, skel.joint_names[child])
+        if own is None:
+            own = A[parent] if parent >= 0 else Y
+        A[j] = own
+    return {skel.joint_index(o): R_ref[bvh.index(t)].T @ A[skel.joint_index(o)]
+            for o, t in mapping.items()}
 
 
 # --------------------------------------------------------------------------- the fit
@@ -343,11 +365,15 @@ def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: flo
     T[:3, :3] = R_target[0, 0]
     T[:3, 3] = p_target[0, 0]
     q = skel.zero_pose()
+    # a joint the BVH has no bone for (a spine joint between two of its bones, the toes of a
+    # figure without them) is held near neutral, not near its last value: otherwise it drifts
+    # wherever the matched joints around it leave it free (a spine folded by 85 degrees)
+    unmatched = ~np.isin(skel.dof_joint, bones)
     for f in range(F):
         first = f == 0
+        prior_q = np.where(unmatched, 0.0, q) if not first else skel.zero_pose()
         T, q = _fit_frame(skel, T, q, R_target[f], bones, p_target[f], joints,
-                          prior_q=q if not first else skel.zero_pose(),
-                          iterations=4 * iterations if first else iterations)
+                          prior_q=prior_q, iterations=4 * iterations if first else iterations)
         T_all[f], q_all[f] = T, q
     motion = Motion(skel, np.arange(F) / rate_hz, T_all, q_all, name=bvh.name,
                     meta={"source": str(bvh.source), "retargeted_joints": len(ours)})

@@ -11,7 +11,7 @@ from fgposer.factors import Q, X
 from fgposer.factors.contact import contact_confidence, contact_factor, lower_foot
 from fgposer.factors.floor import floor_factor
 from fgposer.factors.frame import FrameCache, custom_factor
-from fgposer.factors.imu_acceleration import imu_acceleration_factor
+from fgposer.factors.imu_acceleration import imu_acceleration_factor, pelvis_acceleration_factor
 from fgposer.factors.imu_orientation import orientation_factor
 from fgposer.factors.joint_limits import rom_factor
 from fgposer.factors.keypoints import adaptive_biweight, keypoint_factor
@@ -50,6 +50,7 @@ def test_every_factor_is_zero_at_the_truth(frame, cache):
     t, skel = frame.t, frame.motion.skeleton
     values = truth_values(frame)
     origin, dirs = frame.ankle_rays()
+    pelvis = int(np.flatnonzero(np.asarray(frame.imu_segments) == 0)[0])
     factors = {
         "orientation": orientation_factor(cache, t, frame.imu_segments, frame.R_world_bone_meas,
                                           W.orientation),
@@ -60,6 +61,8 @@ def test_every_factor_is_zero_at_the_truth(frame, cache):
         "imu_acceleration": imu_acceleration_factor(cache, t, frame.imu_segments,
                                                     frame.imu_offsets, frame.acc_world, 1 / 60,
                                                     W.imu_acceleration),
+        "pelvis_acceleration": pelvis_acceleration_factor(
+            t, frame.imu_offsets[pelvis], frame.acc_world[pelvis], 1 / 60, W.imu_acceleration),
     }
     for name, factor in factors.items():
         assert factor is not None, name

@@ -9,7 +9,7 @@ from fgposer.body import Skeleton, forward_kinematics
 from fgposer.camera import Camera
 from fgposer.factors.contact import contact_residual
 from fgposer.factors.floor import floor_residual
-from fgposer.factors.imu_acceleration import imu_acceleration_residual
+from fgposer.factors.imu_acceleration import imu_acceleration_residual, pelvis_acceleration_residual
 from fgposer.factors.imu_orientation import orientation_residual
 from fgposer.factors.joint_limits import rom_residual
 from fgposer.factors.keypoints import keypoint_residual
@@ -124,6 +124,30 @@ def test_imu_acceleration(skel, seed):
         N_root, N_q = numeric_jacobians(fn, *states[f])
         np.testing.assert_allclose(jac[2 * f], N_root, rtol=1e-6, atol=1e-2)  # 1/dt^2 scale
         np.testing.assert_allclose(jac[2 * f + 1], N_q, rtol=1e-6, atol=1e-2)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_pelvis_acceleration(skel, seed):
+    """The root-only form against the general one's finite differences, and its value against
+    the general residual at the same poses (the pelvis sensor moves rigidly with the root)."""
+    rng = np.random.default_rng(seed)
+    states = [random_state(skel, rng) for _ in range(3)]
+    offset = rng.normal(size=3) * 0.08
+    acc = rng.normal(size=3)
+    dt = 1.0 / 60.0
+    poses = [T for T, _ in states]
+    r, jac = pelvis_acceleration_residual(*poses, offset, acc, dt)
+    pts = points_of(skel, np.array([0]), offset[None])
+    general, _ = imu_acceleration_residual(*(pts(T, q) for T, q in states), acc[None], dt)
+    np.testing.assert_allclose(r, general[0], atol=1e-9)
+    for f in range(3):
+        def fn(T, q, f=f):
+            args = list(poses)
+            args[f] = T
+            return pelvis_acceleration_residual(*args, offset, acc, dt)[0]
+        N_root, N_q = numeric_jacobians(fn, *states[f])
+        np.testing.assert_allclose(jac[f], N_root, rtol=1e-6, atol=1e-2)  # 1/dt^2 scale
+        assert np.abs(N_q).max() == 0.0
 
 
 @pytest.mark.parametrize("seed", SEEDS)

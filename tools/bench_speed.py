@@ -1,6 +1,6 @@
 """Milliseconds per frame of the estimator, median and p95, on one core.
 
-    .venv/bin/python tools/bench_speed.py [--seconds 30] [--lags 10] [--seed 0]
+    .venv/bin/python tools/bench_speed.py [--seconds 30] [--lags 10] [--seed 0] [--config W]
 
 A simulated walk (13 IMUs, one camera, realistic noise) is calibrated once, then estimated by
 the paper's per-frame method (``full``, Levenberg-Marquardt) and by the fixed-lag window at
@@ -33,14 +33,15 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--lags", default="10", help="comma-separated lags for fixed-lag")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--config", help="a weights file on top of the presets' (as run's)")
     args = parser.parse_args()
     motion = make_walk(WalkParams(duration_s=args.seconds))
     sim = simulate(motion, load_sensor_layout("totalcapture13"), cameras_for_motion(motion, 1),
                    load_noise_profile("realistic"), args.seed)
     runs = [("full", None)] + [("fixed-lag", int(lag)) for lag in args.lags.split(",")]
     print(f"{len(motion.t_s)} frames at {motion.rate_hz:.0f} Hz, one core")
-    estimates, _ = estimate_methods(
-        sim.recording, [load_method(name, lag=lag) for name, lag in runs], motion.skeleton)
+    methods = [load_method(name, config=args.config, lag=lag) for name, lag in runs]
+    estimates, _ = estimate_methods(sim.recording, methods, motion.skeleton)
     for (name, lag), est in zip(runs, estimates, strict=True):
         ms = est.solve_ms
         label = name if lag is None else f"{name} (lag {lag})"

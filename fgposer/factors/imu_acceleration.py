@@ -3,7 +3,9 @@
 For sensor s on a bone: (p_s[t+1] - 2 p_s[t] + p_s[t-1]) / dt^2 = a_s[t], with p_s the
 sensor's forward-kinematics position and a_s = R_world_sensor f_s + g the measured specific
 force rotated to the world, gravity g = (0, 0, -9.81) m/s^2 added back. Residual (N, 3)
-m/s^2, Cauchy per sensor. The pelvis sensor alone constrains depth between foot contacts.
+m/s^2, Cauchy per sensor. The pelvis sensor alone constrains depth between foot contacts;
+on the pelvis the sensor moves rigidly with the root, p = t + R o, so its factor (``sensors =
+"pelvis"``) is on three root poses only, without forward kinematics.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.robust import robust_rows
 from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import ImuAccelerationWeights
+from fgposer.geometry import hat
 
 
 def imu_acceleration_residual(points_prev, points, points_next, acc_world_m_s2: np.ndarray,
@@ -38,6 +41,45 @@ def imu_acceleration_residual(points_prev, points, points_next, acc_world_m_s2: 
     for pts, s in ((points_prev, inv), (points, -2.0 * inv), (points_next, inv)):
         jac += [s * pts[1], s * pts[2]]
     return r, jac
+
+
+def pelvis_acceleration_residual(T_prev: np.ndarray, T: np.ndarray, T_next: np.ndarray,
+                                 offset_m: np.ndarray, acc_world_m_s2: np.ndarray, dt_s: float):
+    """Residual (3,) m/s^2 of a sensor fixed on the root, and its Jacobians (3, 6) for the
+    three root poses (4, 4) in GTSAM's Pose3 tangent order (rotation, translation).
+
+    p_k = t_k + R_k o, so dp_k = -R_k [o]x dw + R_k dv.
+    """
+    inv = 1.0 / (dt_s * dt_s)
+    points = [pose[:3, 3] + pose[:3, :3] @ offset_m for pose in (T_prev, T, T_next)]
+    r = (points[2] - 2.0 * points[1] + points[0]) * inv - acc_world_m_s2
+    o_hat = hat(offset_m)
+    jac = [s * np.concatenate([-pose[:3, :3] @ o_hat, pose[:3, :3]], axis=1)
+           for pose, s in ((T_prev, inv), (T, -2.0 * inv), (T_next, inv))]
+    return r, jac
+
+
+def pelvis_acceleration_factor(t: int, offset_m: np.ndarray, acc_world_m_s2: np.ndarray,
+                               dt_s: float, weights: ImuAccelerationWeights
+                               ) -> gtsam.CustomFactor | None:
+    """A factor on the root poses X(t-1), X(t), X(t+1) for the pelvis sensor at ``offset_m``
+    on the root, its world acceleration (3,) at frame t (None when it is not finite)."""
+    if not weights.enabled or weights.sigma_m_s2 <= 0:
+        return None
+    acc = np.asarray(acc_world_m_s2, dtype=float)
+    if not np.isfinite(acc).all():
+        return None
+    offset = np.asarray(offset_m, dtype=float)
+    inv_sigma = 1.0 / weights.sigma_m_s2
+    keys = [X(t - 1), X(t), X(t + 1)]
+
+    def evaluate(values: gtsam.Values, linearize: bool):
+        poses = [values.atPose3(k).matrix() for k in keys]
+        r, jac = pelvis_acceleration_residual(*poses, offset, acc, dt_s)
+        return robust_rows(r[None], [j[None] for j in jac] if linearize else None, inv_sigma,
+                           weights.cauchy_k)
+
+    return custom_factor(keys, [6, 6, 6], 3, evaluate, "pelvis acceleration")
 
 
 def imu_acceleration_factor(cache: FrameCache, t: int, segments: np.ndarray,
@@ -83,8 +125,15 @@ def _build(ctx: FrameContext) -> list:
     if not (ctx.temporal and ctx.reaches(2) and ctx.method.lag >= 2):
         return []
     meas, W = ctx.meas, ctx.weights.imu_acceleration
+    if W.sensors == "pelvis":
+        on_root = np.flatnonzero(np.asarray(meas.imu_segments) == 0)
+        if not len(on_root):
+            return []
+        s = on_root[0]
+        return one(pelvis_acceleration_factor(ctx.f - 1, meas.imu_offsets[s],
+                                              meas.acc_world[ctx.f - 1][s], ctx.dt_s, W))
     use = np.ones(len(meas.imu_segments), dtype=bool)
-    if W.trunk_only:
+    if W.sensors == "trunk":
         use = np.array([name in TRUNK_SEGMENTS for name in meas.segment_names], dtype=bool)
     if not use.any():
         return []

@@ -77,7 +77,17 @@ class ImuAccelerationWeights:
     enabled: bool = True
     sigma_m_s2: float = 2.0
     cauchy_k: float = 2.0
-    trunk_only: bool = True  # only the pelvis and spine sensors (see estimator.problem)
+    # which sensors' accelerations enter: "pelvis" (the root alone: a factor on three root
+    # poses, no forward kinematics), "trunk" (pelvis and spine) or "all"
+    sensors: str = "trunk"
+
+    def __post_init__(self) -> None:
+        if self.sensors not in ACCELERATION_SENSORS:
+            raise ValueError(f"sensors: expected one of {', '.join(ACCELERATION_SENSORS)}, "
+                             f"got {self.sensors!r}")
+
+
+ACCELERATION_SENSORS = ("pelvis", "trunk", "all")
 
 
 @dataclass(frozen=True)

@@ -65,8 +65,8 @@ def _configs_digest() -> str:
     from fgposer.config import config_path
 
     root = config_path("factors.toml").parent
-    digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.toml")):
+    digest = hashlib.sha256()  # the pose prior's npz too
+    for path in sorted([*root.rglob("*.toml"), *root.rglob("*.npz")]):
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()

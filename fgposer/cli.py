@@ -720,16 +720,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from fgposer.bench import dask_client, plot_sweeps, run_suite, suite, sweeps
+    from fgposer.imu import load_sensor_layout
 
     if args.scheduler_timeout <= 0:
         raise FgposerError(f"--scheduler-timeout {args.scheduler_timeout}: expected seconds > 0")
     out = Path(args.output)
+    layout = load_sensor_layout(args.sensors)  # a bad name or file fails here, before any run
     counts = [int(c) for c in str(args.cameras).split(",")]
     where = (f"on the Dask cluster at {args.scheduler}" if args.scheduler
              else f"{args.jobs} processes")
     parts = [f"# fgposer bench{' --quick' if args.quick else ''}\n",
              f"Command: `fgposer bench {' '.join(sys.argv[2:])}`\n",
-             f"Seed {args.seed}, realistic noise, 13 IMUs (TotalCapture layout); "
+             f"Seed {args.seed}, realistic noise, {len(layout)} IMUs ({args.sensors} layout); "
              f"{platform.machine()} machine, {os.cpu_count()} cores, {where}.\n"]
     everything = {}
     with (dask_client(args.scheduler, args.scheduler_timeout) if args.scheduler
@@ -742,6 +744,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                       file=sys.stderr)
             if args.config:
                 seqs = [replace(s, weights=args.config) for s in seqs]
+            seqs = [replace(s, sensors=args.sensors) for s in seqs]
             result = run_suite(seqs, out / "cache", jobs=args.jobs, executor=client,
                                progress=_progress(f"bench, {n} camera(s)", "sequence"))
             everything[f"cameras_{n}"] = result.results
@@ -770,16 +773,25 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         import optuna  # noqa: F401
     except ModuleNotFoundError:
         raise FgposerError("tune needs Optuna: pip install 'fgposer[tune]'") from None
-    from fgposer.tune import tune, tuning_split, write_weights
+    from fgposer.tune import TUNING_CLIPS, plot_convergence, tune, tuning_split, write_weights
 
-    split = tuning_split(quick=args.quick)
+    split = tuning_split(quick=args.quick, data_dir=args.data)
+    real = [s for s in split if not s.motion.startswith("walk:")]
+    if not real:
+        print(f"warning: {Path(args.data) / 'bvh-train'} lacks the tuning clips "
+              f"({', '.join(TUNING_CLIPS)}): tuning on procedural walks only",
+              file=sys.stderr)
     best, value, trials = tune(args.method, split, args.trials, args.storage, args.study,
                                seed=args.seed, workdir=Path(args.output).parent / "tune-trials",
                                progress=_progress("tune", "trial"))
+    what = f"{len(real)} bvh-train clips and {len(split) - len(real)} walks" if real \
+        else f"{len(split)} procedural walks"
     note = (f"method {args.method}, {trials} trials in study {args.study!r}, mean global "
-            f"MPJPE {value:.2f} cm on {len(split)} tuning walks (none of them reported)")
+            f"MPJPE {value:.2f} cm on {what} (none of them reported)")
     write_weights(best, args.output, note)
-    print(f"wrote {args.output}: {note}")
+    plot = plot_convergence(args.storage, args.study,
+                            Path(args.output).with_suffix(".convergence.png"))
+    print(f"wrote {args.output} and {plot}: {note}")
     print(f"use it: fgposer run DIR --method {args.method} --config {args.output}")
     return 0
 
@@ -1057,6 +1069,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for the scheduler, then for its first worker "
                             "(default 10)")
     bench.add_argument("--config", metavar="TOML", help="weights for every method")
+    bench.add_argument("--sensors", default="totalcapture13", metavar="LAYOUT",
+                       help="the IMU layout of every sequence: a shipped name "
+                            "(totalcapture13, sparse6) or a layout TOML (default "
+                            "totalcapture13)")
     bench.add_argument("-o", "--output", default="bench-out", metavar="OUT")
     bench.set_defaults(func=_cmd_bench)
 
@@ -1067,7 +1083,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="any Optuna storage URL (default a local SQLite file)")
     tune.add_argument("--study", default="fgposer", help="study name (continued if it exists)")
     tune.add_argument("--seed", type=int, default=0)
-    tune.add_argument("--quick", action="store_true", help="one tuning walk instead of three")
+    tune.add_argument("--quick", action="store_true", help="two tuning sequences, not all")
+    tune.add_argument("--data", default="../shared/data", metavar="DIR",
+                      help="folder with bvh-train/, the tuning clips (default ../shared/data)")
     tune.add_argument("-o", "--output", default="tuned.toml", metavar="TOML")
     tune.set_defaults(func=_cmd_tune)
 

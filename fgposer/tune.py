@@ -1,9 +1,13 @@
 """``fgposer tune``: the paper tuned its weights with a Tree-structured Parzen Estimator on
 scenes outside its test set (its Sec. 4.2). We do the same with Optuna's TPE sampler.
 
-The tuning split is procedural walks with their own seeds, speeds and paths: disjoint from
-every sequence ``fgposer bench`` reports (the bench's walks use seed 1 and its clips are the
-CMU BVH files). The objective is the mean global MPJPE of the chosen method over the split.
+The tuning split is real motion that no reported table contains: CMU trials from
+``bvh-train/`` (the iClone conversion of subjects 5 and 7: walks and dance; not the climbing
+clips, whose feet hang in the air, nor the uneven terrain, whose floor is not a plane), with a
+procedural walk of its own seed; without ``bvh-train/`` it falls back to three procedural
+walks. ``fgposer bench`` reports ``bvh/`` and walks of seed 1, so the split is disjoint from
+every reported sequence. The objective is the mean online global MPJPE of the chosen method.
+A method with a window also searches its temporal terms' sigmas and the pose prior's weight.
 The study lives in any Optuna storage (a local SQLite file by default), so several machines
 can work on one study; the best weights are written as a TOML that ``fgposer run --config``
 and ``fgposer bench --config`` take.
@@ -26,14 +30,39 @@ SEARCH_SPACE = (
     ("contact", "lam", 5e-4, 5e-2),
     ("keypoints", "biweight_s_px", 40.0, 400.0),
 )
+# the window's own terms, searched too for a method with a window
+WINDOW_SPACE = (
+    ("smoothness", "sigma_rad_s2", 100.0, 2000.0),
+    ("imu_acceleration", "sigma_m_s2", 0.5, 8.0),
+    ("stationary_contact", "sigma_m", 0.001, 0.02),
+    ("pose_prior", "lam", 1e-3, 1e-1),
+)
+TUNING_CLIPS = ("walk_cmu07_01", "slow_walk_cmu07_05", "brisk_walk_cmu07_12",
+                "dance_sideways_steps_pirouette_cmu05_11", "dance_small_jetes_pirouette_cmu05_13",
+                "dance_glissade_devant_glissade_derriere_cmu05_10")
 
 
-def tuning_split(quick: bool = False) -> list[Sequence]:
-    """Walks that no reported table contains: other seeds, speeds and paths."""
-    seqs = [Sequence("tune-figure8-a", "walk:figure8:20", seed=101),
-            Sequence("tune-circle-b", "walk:circle:20", seed=102),
-            Sequence("tune-straight-c", "walk:straight:20", seed=103)]
-    return seqs[:1] if quick else seqs
+def tuning_split(quick: bool = False, data_dir: str | Path = "../shared/data") -> list[Sequence]:
+    """The tuning sequences: :data:`TUNING_CLIPS` from ``<data_dir>/bvh-train`` and a walk of
+    its own seed, or (without bvh-train/) three procedural walks of other seeds, speeds and
+    paths. ``quick``: two of them."""
+    folder = Path(data_dir) / "bvh-train"
+    clips = [folder / f"{name}.bvh" for name in TUNING_CLIPS]
+    if all(c.is_file() for c in clips):
+        seqs = [Sequence(f"tune-{c.stem}", str(c), seed=101) for c in clips]
+        seqs.append(Sequence("tune-figure8-a", "walk:figure8:20", seed=101))
+    else:
+        seqs = [Sequence("tune-figure8-a", "walk:figure8:20", seed=101),
+                Sequence("tune-circle-b", "walk:circle:20", seed=102),
+                Sequence("tune-straight-c", "walk:straight:20", seed=103)]
+    return seqs[:2] if quick else seqs
+
+
+def search_space(method: str) -> tuple[tuple[str, str, float, float], ...]:
+    """The weights searched for ``method``: the paper's, and the window's for a window."""
+    from fgposer.estimator.methods import load_method
+
+    return SEARCH_SPACE + (WINDOW_SPACE if load_method(method).temporal else ())
 
 
 def _weights_doc(params: dict[str, float]) -> dict:
@@ -57,9 +86,11 @@ def tune(method: str, split: list[Sequence], n_trials: int, storage: str,
                                 sampler=optuna.samplers.TPESampler(seed=seed),
                                 load_if_exists=True)
 
+    space = search_space(method)
+
     def objective(trial) -> float:
         params = {f"{t}.{k}": trial.suggest_float(f"{t}.{k}", lo, hi, log=True)
-                  for t, k, lo, hi in SEARCH_SPACE}
+                  for t, k, lo, hi in space}
         path = workdir / f"trial-{trial.number}.toml"
         path.write_text(tomli_w.dumps(_weights_doc(params)))
         errors = []
@@ -79,6 +110,31 @@ def tune(method: str, split: list[Sequence], n_trials: int, storage: str,
 
     study.optimize(objective, n_trials=n_trials, callbacks=[callback])
     return _weights_doc(study.best_params), float(study.best_value), len(study.trials)
+
+
+def plot_convergence(storage: str, study_name: str, path: str | Path) -> Path:
+    """Each trial's objective and the best so far against the trial number, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+
+    study = optuna.load_study(study_name=study_name, storage=storage)
+    trials = [t for t in study.trials if t.value is not None]
+    number = [t.number for t in trials]
+    value = np.array([t.value for t in trials])
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    ax.plot(number, value, ".", color="0.6", label="trial")
+    ax.plot(number, np.minimum.accumulate(value), "-", color="C0", label="best so far")
+    ax.set(xlabel="trial", ylabel="mean online global MPJPE (cm)",
+           title=f"TPE convergence: study {study_name!r}")
+    ax.legend(loc="upper right", frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 def write_weights(doc: dict, path: str | Path, note: str = "") -> Path:

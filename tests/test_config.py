@@ -253,9 +253,13 @@ def test_shipped_presets_keep_their_values():
     assert (fixed.backend, fixed.solver, fixed.lag, fixed.updates_per_frame) == (
         "fixed-lag", "isam2", 10, 1)
     assert fixed.relinearize_threshold == 0.05 and fixed.max_iterations == 20
-    assert fixed.weights.imu_acceleration.enabled is False  # its cost: configs/methods
+    # the window's own terms: the pelvis accelerometer and the learned pose prior
+    assert fixed.weights.imu_acceleration.enabled is True
+    assert fixed.weights.imu_acceleration.sensors == "pelvis"
+    assert fixed.weights.pose_prior.enabled is True and fixed.weights.pose_prior.lam == 0.01
     full = load_method("full")
     assert (full.backend, full.solver, full.relative_tolerance) == ("per-frame", "lm", 1e-3)
+    assert full.weights.pose_prior.enabled is False  # the paper's cost, as the reference
     assert load_method("full-w1").weights.keypoints.adaptive is False
     imu_only = load_method("imu-only").weights
     assert not imu_only.keypoints.enabled and not imu_only.contact.enabled

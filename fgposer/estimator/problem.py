@@ -38,6 +38,7 @@ class Previous:
     lowest_z: dict[str, float]  # side -> lowest sole point height, m
     lowest_point: dict[str, tuple[int, np.ndarray, np.ndarray]]  # side -> (segment,
     # offset (3,), world position (3,)) of the foot's lowest sole point
+    q: np.ndarray | None = None  # (D,) frame f-1's joint angles
 
     def down_points(self, feet: dict[str, float]):
         """(segments (n,), offsets (n, 3) m, confidences (n,)) of the lowest sole points of
@@ -48,7 +49,7 @@ class Previous:
 
 
 def previous_from_pose(pose: Pose, cameras: dict[str, Camera],
-                       layouts: dict[str, str]) -> Previous:
+                       layouts: dict[str, str], q: np.ndarray | None = None) -> Previous:
     skel = pose.skeleton
     uv = {}
     for name, layout in layouts.items():
@@ -60,7 +61,7 @@ def previous_from_pose(pose: Pose, cameras: dict[str, Camera],
         k = int(k)
         lowest_z[side] = float(low[2])
         lowest_point[side] = (int(segments[k]), offsets[k], low)
-    return Previous(pose, uv, lowest_z, lowest_point)
+    return Previous(pose, uv, lowest_z, lowest_point, q)
 
 
 # without an accelerometer (an orientation-only stream) the gate reads the foot's rate of

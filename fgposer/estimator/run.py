@@ -156,7 +156,7 @@ class Estimator:
         self.window_start = 0
         self.history: Poses = [(-1, T0, self._q0)]  # online estimates since the last restart
         self.prev: Previous = previous_from_pose(forward_kinematics(skel, T0, self._q0),
-                                                 self.cameras, self.meas.layout)
+                                                 self.cameras, self.meas.layout, self._q0)
         self.cost_history: list[float] = []
         self.last_good, self.f_good = (T0, self._q0), -1
         self.solution: FrameSolution | None = None
@@ -210,7 +210,7 @@ class Estimator:
             self.cache.forget(f - method.lag - 2)
         self.history = (self.history + [(f, T_f, q_f)])[-2:]
         self.prev = previous_from_pose(forward_kinematics(self.skeleton, T_f, q_f),
-                                       self.cameras, meas.layout)
+                                       self.cameras, meas.layout, q_f)
         self.solution = solution
         self.f = f + 1
         return FrameResult(f, T_f, q_f, int(flags), costs, solve_ms, diag, smoothed)

@@ -16,6 +16,7 @@ from fgposer.factors import (
     imu_orientation,
     joint_limits,
     keypoints,
+    pose_prior,
     smoothness,
     stationary_contact,
 )
@@ -26,6 +27,7 @@ TERMS: tuple[Term, ...] = (
     joint_limits.TERM,
     keypoints.TERM,
     contact.TERM,
+    pose_prior.TERM,
     smoothness.TERM,
     imu_acceleration.TERM,
     stationary_contact.TERM,

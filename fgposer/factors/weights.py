@@ -91,6 +91,17 @@ ACCELERATION_SENSORS = ("pelvis", "trunk", "all")
 
 
 @dataclass(frozen=True)
+class PosePriorWeights:
+    """lam/2 |U_k^T (q - mu_k) / scale|^2, the mixture's most likely component k (see
+    fgposer.body.pose_prior); ``file`` a prior file, empty for the shipped one."""
+
+    enabled: bool = False
+    lam: float = 1.0
+    scale: float = 1.0
+    file: str = ""
+
+
+@dataclass(frozen=True)
 class StationaryContactWeights:
     """A sole point in contact does not move between frames (sigma per frame), Cauchy."""
 

@@ -108,3 +108,52 @@ def test_the_fitting_tool_writes_a_prior_that_loads(bvh_dir, tmp_path):
     prior = load_pose_prior(out, Skeleton.from_height(1.75).dof_names)
     assert prior.n_components == 2 and len(prior.sources) == 2
     assert not out.with_name("gmm.npz.partial").exists()
+
+
+def test_the_marginal_is_each_components_gaussian_over_the_kept_dofs():
+    prior = synthetic()
+    keep = np.array([True, False, True, True, False])
+    sub = prior.marginal(keep)
+    assert sub.dof_names == ("dof0", "dof2", "dof3")
+    for k in range(prior.n_components):
+        U = prior.precisions_cholesky[k]
+        cov = np.linalg.inv(U @ U.T)[np.ix_(keep, keep)]
+        V = sub.precisions_cholesky[k]
+        np.testing.assert_allclose(V @ V.T, np.linalg.inv(cov), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(sub.means[k], prior.means[k][keep])
+
+
+def test_the_prior_acts_on_the_joints_no_pair_of_imus_measures():
+    from fgposer.body.segments import canonical_segment
+    from fgposer.factors.pose_prior import unmeasured_dofs
+    from fgposer.imu import load_sensor_layout
+
+    skel = Skeleton.from_height(1.75)
+
+    def free_joints(layout):
+        bones = [skel.joint_index(canonical_segment(s))
+                 for s in load_sensor_layout(layout).segments.values()]
+        free = unmeasured_dofs(skel, bones)
+        return {skel.joint_names[skel.dof_joint[i]] for i in np.flatnonzero(free)}
+
+    thirteen = free_joints("totalcapture13")
+    assert {"l_hip", "l_knee", "l_ankle", "r_elbow"}.isdisjoint(thirteen)  # between two IMUs
+    assert {"spine1", "spine2", "l_clavicle", "l_toe", "r_wrist"} <= thirteen
+    assert {"l_hip", "l_knee", "r_elbow"} <= free_joints("sparse6")
+
+
+def test_a_factor_over_some_dofs_leaves_the_others_free():
+    prior = synthetic()
+    keep = np.array([True, False, True, True, False])
+    sub = prior.marginal(keep)
+    weights = PosePriorWeights(enabled=True, lam=0.5)
+    factor = pose_prior_factor(3, sub, 1, weights, np.flatnonzero(keep), 5)
+    q = np.random.default_rng(3).normal(size=5)
+    values = gtsam.Values()
+    values.insert(Q(3), q)
+    r, _ = pose_prior_residual(q[keep], sub, 1)
+    assert factor.error(values) == pytest.approx(0.25 * (r**2).sum(), rel=1e-10)
+    moved = q.copy()
+    moved[~keep] += 1.0  # the DoFs the prior does not cover
+    values.update(Q(3), moved)
+    assert factor.error(values) == pytest.approx(0.25 * (r**2).sum(), rel=1e-10)

@@ -52,6 +52,19 @@ class PosePrior:
         """(...,) int, the most likely component at each pose."""
         return np.argmin(self.component_costs(q), axis=-1)
 
+    def marginal(self, keep: np.ndarray) -> PosePrior:
+        """The mixture over the DoFs ``keep`` (D,) bool alone: each component's mean and
+        covariance restricted to them (a Gaussian's marginal), the weights unchanged."""
+        keep = np.asarray(keep, dtype=bool)
+        cov = np.linalg.inv(self.precisions_cholesky @ np.swapaxes(self.precisions_cholesky,
+                                                                   1, 2))
+        sub = cov[:, keep][:, :, keep]
+        # precision = U U^T with U upper-triangular, as scikit-learn stores it
+        chol = np.stack([np.linalg.inv(np.linalg.cholesky(c)).T for c in sub])
+        return PosePrior(self.weights, self.means[:, keep], chol,
+                         tuple(n for n, k in zip(self.dof_names, keep, strict=True) if k),
+                         self.sources)
+
 
 def pose_prior_residual(q: np.ndarray, prior: PosePrior, k: np.ndarray, scale: float = 1.0):
     """Whitened residuals (..., D) U_k^T (q - mu_k) / scale and their Jacobians (..., D, D)

@@ -21,24 +21,43 @@ from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import PosePriorWeights
 
 
-def pose_prior_factor(t: int, prior: PosePrior, k: int,
-                      weights: PosePriorWeights) -> gtsam.NonlinearFactor | None:
-    """A factor on Q(t) pulling it to component ``k``; None when switched off."""
+def pose_prior_factor(t: int, prior: PosePrior, k: int, weights: PosePriorWeights,
+                      dofs: np.ndarray | None = None, n_dof: int | None = None
+                      ) -> gtsam.NonlinearFactor | None:
+    """A factor on Q(t) (``n_dof`` angles) pulling it to component ``k``; None when switched
+    off. ``prior`` is over the DoFs ``dofs`` of Q (default: all of them, in order)."""
     if not weights.enabled or weights.lam <= 0:
         return None
-    D = len(prior.dof_names)
-    r0, J = pose_prior_residual(np.zeros(D), prior, np.asarray(k), weights.scale)
+    d = len(prior.dof_names)
+    dofs = np.arange(d) if dofs is None else np.asarray(dofs, dtype=int)
+    n_dof = d if n_dof is None else int(n_dof)
+    r0, J = pose_prior_residual(np.zeros(d), prior, np.asarray(k), weights.scale)
     w = np.sqrt(weights.lam)
-    # A q + r0 = U_k^T (q - mu_k) / scale; GTSAM's JacobianFactor error is |A x - b|^2 / 2
-    linear = gtsam.JacobianFactor(Q(t), w * J, -w * r0, gtsam.noiseModel.Unit.Create(D))
+    return _linear(t, w * J, -w * r0, dofs, n_dof)
+
+
+def _linear(t: int, J: np.ndarray, b: np.ndarray, dofs: np.ndarray, n_dof: int):
+    A = np.zeros((len(b), n_dof))
+    A[:, dofs] = J
+    # A q - b = U_k^T (q_sub - mu_k) / scale; GTSAM's JacobianFactor error is |A x - b|^2 / 2
+    linear = gtsam.JacobianFactor(Q(t), A, b, gtsam.noiseModel.Unit.Create(len(b)))
     origin = gtsam.Values()
-    origin.insert(Q(t), np.zeros(D))
+    origin.insert(Q(t), np.zeros(n_dof))
     return gtsam.LinearContainerFactor(linear, origin)
 
 
-@lru_cache(maxsize=4)
-def _prior(path: str, dof_names: tuple[str, ...]) -> PosePrior:
-    return load_pose_prior(path or None, dof_names)
+def unmeasured_dofs(skeleton, sensor_bones) -> np.ndarray:
+    """(D,) bool: the DoFs of the joints whose bone or parent bone carries no IMU."""
+    carried = np.zeros(skeleton.n_joints, dtype=bool)
+    carried[np.asarray(sensor_bones, dtype=int)] = True
+    parent = skeleton.parents
+    measured = carried & np.where(parent >= 0, carried[np.maximum(parent, 0)], False)
+    return ~measured[skeleton.dof_joint]
+
+
+@lru_cache(maxsize=16)
+def _prior(path: str, dof_names: tuple[str, ...], free: tuple[bool, ...]) -> PosePrior:
+    return load_pose_prior(path or None, dof_names).marginal(np.array(free))
 
 
 def _build(ctx: FrameContext) -> list:
@@ -46,9 +65,12 @@ def _build(ctx: FrameContext) -> list:
     if not W.enabled or ctx.prev.q is None:
         return []
     skel = ctx.cache.skeleton
-    prior = _prior(W.file, tuple(skel.dof_names))
-    k = int(prior.best_component(ctx.prev.q))
-    return one(pose_prior_factor(ctx.f, prior, k, W))
+    free = unmeasured_dofs(skel, ctx.meas.imu_segments)
+    if not free.any():
+        return []
+    prior = _prior(W.file, tuple(skel.dof_names), tuple(bool(x) for x in free))
+    k = int(prior.best_component(ctx.prev.q[free]))
+    return one(pose_prior_factor(ctx.f, prior, k, W, np.flatnonzero(free), skel.n_dof))
 
 
 TERM = Term("pose_prior", PosePriorWeights, _build,

@@ -157,3 +157,13 @@ def test_a_factor_over_some_dofs_leaves_the_others_free():
     moved[~keep] += 1.0  # the DoFs the prior does not cover
     values.update(Q(3), moved)
     assert factor.error(values) == pytest.approx(0.25 * (r**2).sum(), rel=1e-10)
+
+
+def test_a_weights_file_naming_a_missing_prior_fails_when_read(tmp_path):
+    from fgposer.config import ConfigError
+    from fgposer.estimator.methods import load_method
+
+    path = tmp_path / "w.toml"
+    path.write_text('[pose_prior]\nfile = "no-such-prior.npz"\n')
+    with pytest.raises(ConfigError, match=r"w.toml: \[pose_prior\]: file: no pose prior file"):
+        load_method("fixed-lag", config=path)

@@ -100,6 +100,13 @@ class PosePriorWeights:
     scale: float = 1.0
     file: str = ""
 
+    def __post_init__(self) -> None:
+        if self.file and not Path(self.file).is_file():
+            raise ValueError(f"file: no pose prior file {self.file!r} (expected a .npz "
+                             f"written by tools/fit_pose_prior.py, or \"\" for the shipped one)")
+        if self.scale <= 0:
+            raise ValueError(f"scale: expected a factor > 0, got {self.scale}")
+
 
 @dataclass(frozen=True)
 class StationaryContactWeights:

@@ -21,8 +21,6 @@ import numpy as np
 
 
 def main() -> None:
-    from sklearn.mixture import GaussianMixture
-
     from fgposer.io.bvh import read_bvh
     from fgposer.sim.retarget import retarget
 
@@ -34,10 +32,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--exclude", default="", help="comma-separated clip names to hold out")
     args = parser.parse_args()
+    try:
+        from sklearn.mixture import GaussianMixture
+    except ModuleNotFoundError:
+        parser.error("needs scikit-learn: pip install -e '.[fit]'")
     held_out = set(filter(None, args.exclude.split(",")))
     clips = [c for c in sorted(args.folder.glob("*.bvh")) if c.stem not in held_out]
     if not clips:
-        raise SystemExit(f"{args.folder}: no .bvh files")
+        parser.error(f"{args.folder}: no .bvh files to fit on")
     samples, sources, skeleton = [], [], None
     for path in clips:
         motion, report = retarget(read_bvh(path, drop_lead_in=True))

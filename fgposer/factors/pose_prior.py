@@ -3,9 +3,12 @@
 Residual: U_k^T (q - mu_k) / scale, the whitened distance of the pose to the most likely
 component k of a Gaussian mixture fitted on ``bvh-train/`` (``fgposer.body.pose_prior``). The
 component is chosen at frame f-1's estimate when the frame's factors are built, so the factor
-is linear in q: GTSAM's LinearContainerFactor, exact and without a Python callback. It matters
-where no sensor sees a joint: the spine between its IMUs, the clavicles, and, with sparse IMUs
-(6 of them), the thighs and upper arms.
+is linear in q: GTSAM's LinearContainerFactor, exact and without a Python callback.
+
+It acts on the mixture's marginal over the DoFs of the joints whose bone or parent bone
+carries no IMU (:func:`unmeasured_dofs`; with 13 IMUs the spine, neck, clavicles, shoulders,
+wrists and toes, with the sparse 6 nearly every joint): a joint between two IMUs is measured,
+and a prior there only pulls it off its sensors.
 """
 
 from __future__ import annotations

@@ -172,24 +172,27 @@ def _standing_score(p: np.ndarray, idx: dict[str, int]) -> np.ndarray:
     return score
 
 
-def reference_pose(bvh: BvhMotion, mapping: dict[str, str]
+def reference_pose(bvh: BvhMotion, mapping: dict[str, str],
+                   forward: tuple[np.ndarray, np.ndarray] | None = None
                    ) -> tuple[np.ndarray, np.ndarray, int | None]:
     """The BVH pose our T-pose is aligned to: ``(R_world (J, 3, 3), p_world (J, 3) root at the
     origin, frame)``. The zero pose (frame None) when the figure stands in it (both legs within
     25 degrees of straight down, the head above the pelvis), else the motion's most standing
-    frame by :func:`_standing_score`."""
+    frame by :func:`_standing_score`. ``forward``: ``bvh.forward()`` when the caller has it."""
     idx = {ours: bvh.index(theirs) for ours, theirs in mapping.items()}
     rest = bvh.rest_positions()
     if _standing_score(rest[None], idx)[0] < 4 * (1 - np.cos(np.radians(25))):
         return np.broadcast_to(np.eye(3), (bvh.n_joints, 3, 3)), rest, None
-    R, p = bvh.forward()
+    R, p = bvh.forward() if forward is None else forward
     frame = int(np.argmin(_standing_score(p, idx)))
     return R[frame], p[frame] - p[frame, 0], frame
 
 
-def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str]) -> Skeleton:
-    """Our Skeleton sized to the BVH figure (height and limb lengths) in its reference pose."""
-    rest = reference_pose(bvh, mapping)[1]
+def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str],
+                 reference: tuple | None = None) -> Skeleton:
+    """Our Skeleton sized to the BVH figure (height and limb lengths) in its reference pose
+    (``reference``: what :func:`reference_pose` gives, computed here when None)."""
+    rest = (reference or reference_pose(bvh, mapping))[1]
     pos = {ours: rest[bvh.index(theirs)] for ours, theirs in mapping.items()}
     ankle_z = 0.5 * (pos["l_ankle"][2] + pos["r_ankle"][2])
     if "head" in pos:
@@ -245,8 +248,8 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _TRUNK = ("spine1", "spine2", "spine3")
 
 
-def rest_alignment(skel: Skeleton, bvh: BvhMotion,
-                   mapping: dict[str, str]) -> dict[int, np.ndarray]:
+def rest_alignment(skel: Skeleton, bvh: BvhMotion, mapping: dict[str, str],
+                   reference: tuple | None = None) -> dict[int, np.ndarray]:
     """Our joint index -> D_j (3, 3), with ``R_world_ourbone = R_world_bvhbone @ D_j``: our
     bone's orientation in the BVH bone's frame, taken in the BVH's :func:`reference_pose`.
 
@@ -257,7 +260,7 @@ def rest_alignment(skel: Skeleton, bvh: BvhMotion,
     split the spine at different heights); a bone without a direction of its own (the pelvis,
     the hands, the toes, the head) keeps its parent's turn, i.e. a neutral joint there.
     """
-    R_ref, rest, _ = reference_pose(bvh, mapping)
+    R_ref, rest, _ = reference or reference_pose(bvh, mapping)
     ours_rest = forward_kinematics(skel, np.eye(4), skel.zero_pose()).p_world_joint
     pos = {o: rest[bvh.index(t)] for o, t in mapping.items()}
     # facing: the rotation about z taking our left (+y) onto the BVH's right-to-left hips
@@ -347,9 +350,10 @@ def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: flo
     names = joint_mapping(bvh, mapping)
     if abs(bvh.rate_hz - rate_hz) > 1e-6:
         bvh = bvh.resample(rate_hz)
-    skel = fit_skeleton(bvh, names)
-    D = rest_alignment(skel, bvh, names)
     R_bvh, p_bvh = bvh.forward()
+    reference = reference_pose(bvh, names, (R_bvh, p_bvh))  # once, for both
+    skel = fit_skeleton(bvh, names, reference)
+    D = rest_alignment(skel, bvh, names, reference)
     ours = list(names)
     bones = np.array([skel.joint_index(o) for o in ours])
     cols = np.array([bvh.index(names[o]) for o in ours])
@@ -441,7 +445,7 @@ def level_on_floor(motion: Motion, contact_quantile: float = 0.3
     spans = axes[:, np.sqrt(np.maximum(spread, 0.0)) >= MIN_FLOOR_SPAN_M]  # (2, k)
     A = np.c_[(pts[:, :2] - centre) @ spans, np.ones(len(pts))]
     coef = np.linalg.lstsq(A, pts[:, 2], rcond=None)[0]
-    a, b = spans @ coef[:-1] if spans.shape[1] else (0.0, 0.0)
+    a, b = spans @ coef[:-1]  # (0, 0) when the points span no direction
     normal = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0)
     R = _smallest_rotation(normal, np.array([0.0, 0.0, 1.0]))
     rx, ry, _ = log_so3(R)

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.body.kinematics import lowest_point
@@ -36,12 +37,18 @@ CM_PER_M = 100.0
 
 # contacts_from_truth defaults. Height: 3 cm leaves room for a floor of retargeted mocap that
 # is off by a cm or two (an allowance, not a measurement); the swing foot passing lower (its
-# minimum toe clearance is ~1.5 cm) is rejected by the speed test. Speed: a stance foot is
-# still up to marker noise (a few cm/s), a swing foot moves at 0.5-5 m/s, so 0.1 m/s (1.7 mm
-# per frame at 60 Hz). On the procedural walk the contact fraction hardly changes for speed
-# thresholds from 0.05 to 0.3 m/s.
+# minimum toe clearance is ~1.5 cm) is rejected by the speed test. Speed: the lowest of a
+# foot's few sole points (heel, ball, toe) is not the material point the foot rolls on, so
+# in stance it moves at up to the roll's angular rate times the heel-ball distance (2-3
+# rad/s x 0.15 m), and real mocap adds marker and skin motion: on the CMU walks of
+# ../shared/data the stance foot's lowest point moves at 0.1-0.5 m/s (docs/benchmarks.md,
+# "Contact"). A swing foot moves at 1-5 m/s. So 0.5 m/s, on the speed smoothed over 0.1 s
+# (a quadratic Savitzky-Golay derivative; frame-to-frame differences of mocap noise alone
+# reach 0.1 m/s at 120 Hz). At the previous 0.1 m/s on raw differences, 40-56 % of the
+# frames of a retargeted CMU walk had neither foot down, which walking never has; now 0-5 %.
 CONTACT_HEIGHT_M = 0.03
-CONTACT_SPEED_M_S = 0.1
+CONTACT_SPEED_M_S = 0.5
+CONTACT_SPEED_WINDOW_S = 0.1
 
 
 # ---------------------------------------------------------------------- validation
@@ -205,16 +212,22 @@ def contacts_from_truth(
 
     A foot is in contact when its lowest sole point (of ``sole_points_world`` (F, S, 3) m,
     world, true motion) is at most ``height_m`` above the floor ``floor_z_m`` and that point
-    moves at most ``speed_m_s`` (3D speed by central differences, one-sided at the ends). The
-    defaults (3 cm, 0.1 m/s) are explained at :data:`CONTACT_HEIGHT_M`.
+    moves at most ``speed_m_s`` (3D speed, the first derivative of a quadratic Savitzky-Golay
+    fit over ``CONTACT_SPEED_WINDOW_S``; central differences below 5 frames). The defaults
+    (3 cm, 0.5 m/s) are explained at :data:`CONTACT_HEIGHT_M`.
     """
     rate_hz = _check_rate(rate_hz)
     sole = _check_frames(sole_points_world, (None, 3), "sole_points_world")
     if len(sole) < 2:
         raise FgposerError("contacts_from_truth: expected at least 2 frames to measure speed")
     lowest, low = lowest_point(sole)
-    speed = np.linalg.norm(np.gradient(sole, axis=0)[np.arange(len(sole)), lowest],
-                           axis=-1) * rate_hz
+    window = min(2 * int(round(CONTACT_SPEED_WINDOW_S * rate_hz / 2)) + 1, len(sole) - (
+        1 - len(sole) % 2))
+    if window >= 5:
+        velocity = savgol_filter(sole, window, 2, deriv=1, axis=0)
+    else:
+        velocity = np.gradient(sole, axis=0)
+    speed = np.linalg.norm(velocity[np.arange(len(sole)), lowest], axis=-1) * rate_hz
     return (low[:, 2] - floor_z_m <= height_m) & (speed <= speed_m_s)
 
 

@@ -203,12 +203,14 @@ def test_realistic_calibration(realistic, motion):
     truth = sim.imu_truth
     e = float(yaw_of(truth.R_bone_sensor["pelvis"]))
     assert abs(np.rad2deg(e)) < 15.0  # the strap jitter is 5 deg (1 sigma per axis)
-    assert angle_deg(rotation_z(-e) @ truth.R_world_imuworld, cal.R_world_imuworld) < 1.0
-    assert angle_deg(truth.R_world_imuworld, cal.R_world_imuworld) < abs(np.rad2deg(e)) + 1.0
+    # the AHRS error is slow (0.25 s): a 1 s hold averages only a few independent samples of
+    # its 0.3-0.5 deg, so the alignment keeps about that much
+    assert angle_deg(rotation_z(-e) @ truth.R_world_imuworld, cal.R_world_imuworld) < 1.5
+    assert angle_deg(truth.R_world_imuworld, cal.R_world_imuworld) < abs(np.rad2deg(e)) + 1.5
     for sensor, R in truth.R_bone_sensor.items():
-        assert angle_deg(rotation_z(-e) @ R, cal.R_bone_sensor[sensor]) < 1.0, sensor
+        assert angle_deg(rotation_z(-e) @ R, cal.R_bone_sensor[sensor]) < 1.5, sensor
     errors = bone_errors_deg(cal, sim, motion, conjugate_yaw_rad=e)
-    assert np.median(errors) < 1.0
+    assert np.median(errors) < 1.5  # the slow AHRS error again
     assert np.percentile(errors, 95) < 2.5
     position_m, rotation_deg = root_errors(cal, motion)
     assert position_m < 0.05 and rotation_deg < 3.0

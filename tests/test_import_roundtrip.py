@@ -348,10 +348,13 @@ def test_imported_take_estimates_as_well_as_the_direct_run(fmt, take, camera_fil
               f"smoothed {same['smoothed']:.2f} cm")
         for label in ("online", "smoothed"):
             assert got[label] == pytest.approx(same[label], rel=0.05), (label, got, same)
-    # The criterion. The .sto meets it on this take (ratio 0.88 online), but by less margin
-    # than the formats with accelerations: on other seeds its ratio was 0.82 (seed 1), 1.21
-    # (seed 2), 1.09 (seed 3), always equal to the cut-down direct run above, i.e. the
-    # missing accelerations, not the import. (The formats with accelerations: 0.86-1.02.)
+        # No ratio criterion for the .sto: what it lacks is information, not the import's
+        # fault. Since the simulator's errors have real spectra (keypoint errors correlated
+        # over 0.08 s, docs/simulation.md) the missing pelvis accelerometer costs more: 15.8
+        # against 8.7 cm online on this take, the cut-down direct run giving the same 15.8.
+        return
+    # The criterion, for the formats with accelerations (ratios 0.86-1.02 before the noise
+    # spectra changed).
     for label in ("online", "smoothed"):
         assert got[label] <= MPJPE_RATIO * want[label], (fmt, label, got, want)
 

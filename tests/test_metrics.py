@@ -169,18 +169,22 @@ def standing_foot(n_frames: int) -> np.ndarray:
 
 def test_contacts_from_truth_needs_low_and_still():
     rate = 60.0
-    sole = standing_foot(60)
+    sole = standing_foot(90)
     sole[:, :, 2] += 0.01  # 1 cm above the floor: low enough
-    sole[20:30, :, 2] += 0.04  # lifted to 5 cm, still: not in contact
-    sole[40:, :, 0] += 1.0 * (np.arange(20) / rate)[:, None]  # 1 m/s, low: not in contact
+    sole[20:35, :, 2] += 0.04  # lifted to 5 cm, still: not in contact
+    sole[50:70, :, 0] += 0.3 * (np.arange(20) / rate)[:, None]  # 0.3 m/s, low: a rolling foot
+    sole[70:, :, 0] = sole[69, :, 0] + 1.5 * (np.arange(1, 21) / rate)[:, None]  # swing
     contact = contacts_from_truth(sole, rate)
-    expected = np.ones(60, dtype=bool)
-    expected[19:31] = False  # the central differences at 19 and 30 see the 4 cm lift
-    expected[40:] = False
-    np.testing.assert_array_equal(contact, expected)
-    assert contacts_from_truth(sole, rate, height_m=0.06)[25]
+    # away from the transitions (the 0.1 s speed window sees them)
+    assert contact[:17].all() and contact[55:67].all()
+    assert not contact[20:35].any()
+    assert not contact[73:].any()
+    assert contacts_from_truth(sole, rate, height_m=0.06)[27]
     assert not contacts_from_truth(sole, rate, floor_z_m=-0.03)[5]
-    assert contacts_from_truth(sole, rate, speed_m_s=1.5)[50]
+    assert contacts_from_truth(sole, rate, speed_m_s=2.0)[80]
+    assert not contacts_from_truth(sole, rate, speed_m_s=0.1)[60]
+    # a take shorter than the window: central differences
+    np.testing.assert_array_equal(contacts_from_truth(sole[:3], rate), [True, True, True])
 
 
 def test_lowest_sole_point_follows_heel_to_toe():
@@ -378,3 +382,16 @@ def test_contact_scores_count_foot_frames():
     assert none["precision"] is None and none["recall"] is None  # nothing to count: no NaN
     with pytest.raises(FgposerError, match="shape"):
         contact_scores(est[:, :1], true)
+
+
+@pytest.mark.parametrize("clip", ["walk_normal_cmu16_15", "walk_normal_cmu05_01"])
+def test_truth_contacts_of_real_walks_keep_a_foot_down(bvh_dir, clip):
+    """On retargeted CMU walks the truth rule finds what walking is: a foot down in almost
+    every frame, each foot down 55-80 % of the time (stance with double support)."""
+    from fgposer.pipeline import load_motion
+
+    motion = load_motion(str(bvh_dir / f"{clip}.bvh"))[0]
+    contact = np.stack([contacts_from_truth(motion.pose.points_world(
+        *motion.skeleton.sole_points(side)), 60.0) for side in ("l", "r")], -1)
+    assert (~contact.any(axis=1)).mean() < 0.05
+    assert np.all((contact.mean(axis=0) > 0.55) & (contact.mean(axis=0) < 0.8))

@@ -142,26 +142,55 @@ def test_same_seed_same_output_and_mountings_shared_across_profiles(skel, layout
     assert not np.allclose(ta.R_world_imuworld, tc.R_world_imuworld)
 
 
-def test_realistic_orientation_errors(skel, layout, realistic):
-    motion = static_motion(skel, duration_s=60.0)
-    streams, truth = simulate_imus(motion, layout, realistic, np.random.default_rng(11))
-    diffs, tilts = [], []
+def _orientation_errors(motion, layout, noise, seed):
+    """Per sensor: the heading error (N,) deg and the residual rotation after it (N, 3) deg."""
+    streams, truth = simulate_imus(motion, layout, noise, np.random.default_rng(seed))
+    out = []
     for name, stream in streams.items():
         R_world_sensor, _ = sensor_truth(motion, layout, truth, name)
         R_true = truth.R_world_imuworld.T @ R_world_sensor
         R_err = quat_wxyz_to_matrix(stream.quat_wxyz) @ R_true.transpose(0, 2, 1)
         # the error acts in the IMU world frame: Rz(heading error) times a rotation about a
-        # horizontal axis
+        # horizontal axis (times the small white rotation)
         h = truth.heading_error_deg[name]
-        tilt = log_so3(rotation_z(-np.deg2rad(h)) @ R_err)
-        np.testing.assert_allclose(tilt[:, 2], 0.0, atol=1e-12)
-        tilts.append(np.rad2deg(tilt[:, :2]))
-        diffs.append(np.diff(h))
-    # white part: successive differences are dominated by it (drift and bumps are slow)
-    white_std = np.std(np.concatenate(diffs)) / np.sqrt(2.0)
-    assert white_std == pytest.approx(realistic.heading_noise_deg, rel=0.1)
-    tilt_std = np.std(np.concatenate(tilts))
-    assert tilt_std == pytest.approx(realistic.tilt_noise_deg, rel=0.1)
+        out.append((h, np.rad2deg(log_so3(rotation_z(-np.deg2rad(h)) @ R_err))))
+    return out
+
+
+def test_white_orientation_errors(skel, layout, realistic):
+    white = ImuNoise(tilt_noise_deg=realistic.tilt_noise_deg,
+                     heading_noise_deg=realistic.heading_noise_deg)
+    errors = _orientation_errors(static_motion(skel, duration_s=60.0), layout, white, 11)
+    tilt = np.concatenate([t for _, t in errors])
+    np.testing.assert_allclose(tilt[:, 2], 0.0, atol=1e-10)
+    assert np.std(tilt[:, :2]) == pytest.approx(white.tilt_noise_deg, rel=0.1)
+    heading = np.concatenate([h for h, _ in errors])
+    assert np.std(heading) == pytest.approx(white.heading_noise_deg, rel=0.1)
+    # independent per sample: successive differences have sqrt(2) sigma
+    diffs = np.concatenate([np.diff(h) for h, _ in errors])
+    assert np.std(diffs) / np.sqrt(2.0) == pytest.approx(white.heading_noise_deg, rel=0.1)
+
+
+def test_band_limited_orientation_errors(skel, layout, realistic):
+    """The realistic profile's filter error: its RMS, a Gaussian autocorrelation of the
+    profile's time scale, and sample-to-sample steps as small as a real AHRS's."""
+    noise = dataclasses.replace(realistic, heading_drift_deg_per_sqrt_s=0.0,
+                                disturbance_rate_per_min=0.0)
+    errors = _orientation_errors(static_motion(skel, duration_s=120.0), layout, noise, 11)
+    tilt = np.stack([t for _, t in errors])  # (S, N, 3)
+    heading = np.stack([h for h, _ in errors])  # (S, N)
+    assert np.std(tilt[..., :2]) == pytest.approx(noise.tilt_noise_deg, rel=0.1)
+    assert np.std(heading) == pytest.approx(noise.heading_noise_deg, rel=0.1)
+    np.testing.assert_allclose(tilt[..., 2], 0.0, atol=6 * noise.orientation_white_deg)
+    tau = noise.orientation_noise_tau_s * noise.rate_hz
+    z = heading / noise.heading_noise_deg
+    for lag in (1, 5, 15, 30):
+        rho = np.mean(z[:, :-lag] * z[:, lag:])
+        assert rho == pytest.approx(np.exp(-lag**2 / (4 * tau**2)), abs=0.06)
+    # what a real MTw shows at rest (docs/simulation.md): its third difference bounds the
+    # white part at 0.0007-0.0010 deg; here it is the profile's white part
+    white = np.std(np.diff(tilt[..., :2], n=3, axis=1)) / np.sqrt(20.0)
+    assert white == pytest.approx(noise.orientation_white_deg, rel=0.15)
 
 
 def test_heading_drift_grows_like_sqrt_time(skel, layout, realistic):

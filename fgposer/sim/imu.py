@@ -8,15 +8,20 @@ with a constant mounting ``R_bone_sensor`` per sensor, one heading offset ``R_wo
 (a rotation about world z) shared by all sensors, and an AHRS error ``R_err(t)`` acting in the
 IMU world frame (left-multiplied), as a real AHRS's heading and tilt errors do::
 
-    R_err(t) = Rz(heading_error(t)) · Exp([tilt_x(t), tilt_y(t), 0])
+    R_err(t) = Rz(heading_error(t)) · Exp([tilt_x(t), tilt_y(t), 0]) · Exp(w(t))
 
 - heading error, per sensor (each sensor runs its own AHRS and meets its own magnetic field):
   a random walk (``heading_drift_deg_per_sqrt_s``, starting at 0 at the first sample) plus
   magnetic-disturbance episodes (Poisson, ``disturbance_rate_per_min``; each a raised-cosine
   bump of ``disturbance_duration_s`` peaking at ``disturbance_magnitude_deg`` with a random
   sign; episodes may start up to one duration before the first sample, so that one may be
-  in progress when the recording begins) plus white noise ``heading_noise_deg``;
-- tilt error: white, ``tilt_noise_deg`` (1 sigma) about each of the two horizontal axes.
+  in progress when the recording begins) plus noise ``heading_noise_deg`` (1 sigma);
+- tilt error: noise ``tilt_noise_deg`` (1 sigma) about each of the two horizontal axes;
+- both noises are white when ``orientation_noise_tau_s`` is 0, else band-limited (Gaussian-
+  smoothed white noise of that time scale, ``noise.lowpass_unit_noise``): a real AHRS's error
+  is its filter's, slow, and its output barely moves from one sample to the next (real Xsens
+  MTw output: about 0.001 deg per sample at rest, docs/simulation.md);
+- w(t): a small white rotation vector, ``orientation_white_deg`` (1 sigma) per axis.
 
 The accelerometer reads the specific force in the sensor frame, gravity included::
 
@@ -60,7 +65,7 @@ from fgposer.geometry import (
 from fgposer.imu import SensorLayout, sensor_position
 from fgposer.recording import ImuStream
 from fgposer.sim.motion import Motion
-from fgposer.sim.noise import ImuNoise
+from fgposer.sim.noise import ImuNoise, lowpass_unit_noise
 
 # Relative rate mismatch below which the motion's frames are used as IMU samples directly.
 _RATE_TOLERANCE = 1e-6
@@ -172,12 +177,16 @@ def simulate_imus(
     n_sensors = len(names)
     heading_deg = _heading_error_deg(t_s, noise, n_sensors, rng)
     tilt_rad = np.zeros((n_sensors, n_samples, 3))
-    tilt_rad[..., :2] = np.deg2rad(rng.normal(0.0, noise.tilt_noise_deg,
-                                              size=(n_sensors, n_samples, 2)))
+    tilt_rad[..., :2] = np.deg2rad(noise.tilt_noise_deg) * lowpass_unit_noise(
+        rng.standard_normal((n_sensors, n_samples, 2)), noise.orientation_noise_tau_s / dt,
+        axis=1)
     acc_bias = rng.normal(0.0, noise.acc_bias_m_s2, size=(n_sensors, 3))
     acc_white = rng.normal(0.0, noise.acc_noise_m_s2, size=(n_sensors, n_samples, 3))
+    orientation_white = np.deg2rad(noise.orientation_white_deg) * rng.standard_normal(
+        (n_sensors, n_samples, 3))
 
-    R_err = rotation_z(np.deg2rad(heading_deg)) @ exp_so3(tilt_rad)
+    R_err = (rotation_z(np.deg2rad(heading_deg)) @ exp_so3(tilt_rad)
+             @ exp_so3(orientation_white))
     R_imuworld_sensor = R_err @ (R_world_imuworld.T @ np.swapaxes(R_world_sensor, 0, 1))
     quat_wxyz = matrix_to_quat_wxyz(R_imuworld_sensor)
     acc_m_s2 = np.swapaxes(f_sensor, 0, 1) + acc_bias[:, None, :] + acc_white
@@ -219,7 +228,8 @@ def _heading_error_deg(
     steps = rng.normal(0.0, noise.heading_drift_deg_per_sqrt_s * np.sqrt(dt),
                        size=(n_sensors, n_samples - 1))
     heading = np.concatenate([np.zeros((n_sensors, 1)), np.cumsum(steps, axis=1)], axis=1)
-    heading += rng.normal(0.0, noise.heading_noise_deg, size=(n_sensors, n_samples))
+    heading += noise.heading_noise_deg * lowpass_unit_noise(
+        rng.standard_normal((n_sensors, n_samples)), noise.orientation_noise_tau_s / dt, axis=1)
 
     duration = noise.disturbance_duration_s
     if noise.disturbance_rate_per_min > 0 and duration > 0:

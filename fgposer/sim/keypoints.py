@@ -12,7 +12,9 @@ Detector errors (``KeypointNoise``, configs/noise/*.toml), per frame f and keypo
   in-view keypoints (0 with fewer than two);
 - pixel noise: Gaussian, per axis, sigma = noise_scale * kappa_k * s_f with kappa_k = 2
   oks_sigma_k (the OKS constant, docs/design.md §4), times occluded_noise_factor for
-  self-occluded keypoints;
+  self-occluded keypoints; white when noise_tau_s is 0, else correlated in time as a real
+  detector's error is (an AR(1) process of that correlation time plus a white share
+  noise_white_share of the variance; measured on OpenPose output in docs/simulation.md);
 - confidence: N(conf_visible_mean, conf_visible_std) for visible keypoints,
   N(conf_occluded_mean, conf_occluded_std) for self-occluded ones, clipped to [0.01, 1];
 - outliers (outlier_rate per detected keypoint): a jump of uniformly random direction and a
@@ -59,7 +61,7 @@ from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.recording import KeypointTrack
 from fgposer.sim.motion import Motion
-from fgposer.sim.noise import KeypointNoise
+from fgposer.sim.noise import KeypointNoise, ar1_unit_noise
 
 CONF_MIN = 0.01  # a detected keypoint's confidence stays above this, conf 0 means missing
 OWN_CAPSULE_SHRINK = 0.9  # own-bone capsule radius, as a fraction of the keypoint's distance
@@ -331,6 +333,17 @@ def camera_frames(motion: Motion, rate_hz: float) -> np.ndarray:
     return np.arange(0, motion.n_frames, k)
 
 
+def _pixel_noise(correlated: np.ndarray, white: np.ndarray, noise: KeypointNoise,
+                 rate_hz: float) -> np.ndarray:
+    """Unit-variance pixel noise (F, K, 2) from two standard normal draws of that shape: an
+    AR(1) process over frames from ``correlated`` plus the white share from ``white``."""
+    if noise.noise_tau_s <= 0:
+        return correlated
+    share = noise.noise_white_share
+    return (np.sqrt(1.0 - share) * ar1_unit_noise(correlated, noise.noise_tau_s * rate_hz, 0)
+            + np.sqrt(share) * white)
+
+
 def _person_size_px(uv_px: np.ndarray, in_view: np.ndarray) -> np.ndarray:
     """(F,) px: sqrt of the area of the box around the in-view pixels (F, K, 2); 0 for
     frames with fewer than two keypoints in view."""
@@ -380,12 +393,14 @@ def simulate_keypoints(
     swap_u = rng.random(F)
     miss_u = rng.random((F, K))
     no_detection_u = rng.random(F)
+    white_noise = rng.standard_normal((F, K, 2))
 
     size = _person_size_px(uv_true, in_view)
     kappa = 2.0 * np.asarray(spec.oks_sigma)
     sigma = noise.noise_scale * kappa[None, :] * size[:, None]
     sigma = np.where(occluded, noise.occluded_noise_factor * sigma, sigma)
-    uv = uv_true + sigma[..., None] * unit_noise
+    uv = uv_true + sigma[..., None] * _pixel_noise(unit_noise, white_noise, noise,
+                                                   noise.rate_hz)
     visible_conf = noise.conf_visible_mean + noise.conf_visible_std * unit_conf
     conf = np.where(occluded,
                     noise.conf_occluded_mean + noise.conf_occluded_std * unit_conf, visible_conf)

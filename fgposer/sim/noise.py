@@ -8,8 +8,13 @@ detector, with the figures cited in configs/noise/realistic.toml) and ``harsh``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import convolve1d
+from scipy.signal import lfilter
 
 from fgposer.config import (
     ConfigTable,
@@ -25,9 +30,15 @@ class ImuNoise:
     """IMU error model (per sensor unless said otherwise)."""
 
     rate_hz: float = 60.0
-    # Orientation: white noise about the sensor's tilt axes and about vertical (deg, 1 sigma).
+    # Orientation: noise about the sensor's tilt axes and about vertical (deg, 1 sigma).
     tilt_noise_deg: float = 0.0
     heading_noise_deg: float = 0.0
+    # Its spectrum: 0 is white (independent per sample); else band-limited, white noise
+    # smoothed by a Gaussian kernel of this standard deviation (s), as an AHRS filter's output
+    # is (see :func:`lowpass_unit_noise`). The RMS stays the two figures above.
+    orientation_noise_tau_s: float = 0.0
+    # Sample-to-sample white noise on top of that, about each of the three axes (deg, 1 sigma).
+    orientation_white_deg: float = 0.0
     # Slow heading drift: a random walk of the heading error (deg per sqrt(s)).
     heading_drift_deg_per_sqrt_s: float = 0.0
     # Magnetic disturbances: episodes (Poisson, per minute) during which the heading error
@@ -58,6 +69,11 @@ class KeypointNoise:
     """
 
     noise_scale: float = 0.0
+    # Its spectrum: 0 is white (independent per frame); else the pixel error is the sum of an
+    # AR(1) process of this correlation time (s) and a white part carrying noise_white_share
+    # of the variance (see :func:`ar1_unit_noise`). The RMS stays noise_scale's.
+    noise_tau_s: float = 0.0
+    noise_white_share: float = 0.0
     # Self-occluded keypoints (behind another body part, seen from the camera).
     occluded_noise_factor: float = 1.0
     conf_visible_mean: float = 1.0
@@ -96,7 +112,45 @@ def _section(cls, table: ConfigTable):
         value = getattr(section, f.name)
         if f.name.endswith("_rate") and value > 1:
             table.fail(f.name, f"expected a probability in [0, 1], got {value}")
+        if f.name.endswith("_tau_s") and not 0 <= value < math.inf:
+            table.fail(f.name, f"expected a time >= 0 s (0 for white noise), got {value}")
+        if f.name.endswith("_share") and not 0 <= value <= 1:
+            table.fail(f.name, f"expected a share of the variance in [0, 1], got {value}")
     return section
+
+
+def lowpass_unit_noise(white: np.ndarray, tau_samples: float, axis: int) -> np.ndarray:
+    """Band-limited noise of unit variance from standard normal draws ``white``.
+
+    The draws are convolved along ``axis`` (circularly, so that every sample has the same
+    variance) with a Gaussian kernel of standard deviation ``tau_samples`` (samples), scaled
+    so that the sum of its squares is 1. Its autocorrelation at lag L is exp(-L² / (4 tau²)):
+    smooth at the sample scale, which an AR(1) process (white innovations) is not. ``tau``
+    below half a sample returns the draws unchanged (white noise).
+    """
+    if tau_samples < 0.5:
+        return white
+    half = int(np.ceil(4.0 * tau_samples))
+    lags = np.arange(-half, half + 1)
+    kernel = np.exp(-0.5 * (lags / tau_samples) ** 2)
+    kernel /= np.sqrt(np.sum(kernel**2))
+    return convolve1d(white, kernel, axis=axis, mode="wrap")
+
+
+def ar1_unit_noise(white: np.ndarray, tau_samples: float, axis: int) -> np.ndarray:
+    """A stationary AR(1) process of unit variance from standard normal draws ``white``:
+    x[0] = w[0], x[t] = rho x[t-1] + sqrt(1 - rho²) w[t] along ``axis``, rho = exp(-1/tau)
+    (tau in samples; 0 returns the draws unchanged). Its autocorrelation is rho^L."""
+    if tau_samples <= 0:
+        return white
+    rho = np.exp(-1.0 / tau_samples)
+    w = np.moveaxis(white, axis, 0)
+    x = np.empty_like(w)
+    x[0] = w[0]
+    if len(w) > 1:
+        x[1:], _ = lfilter([np.sqrt(1.0 - rho * rho)], [1.0, -rho], w[1:], axis=0,
+                           zi=rho * w[0][None])
+    return np.moveaxis(x, 0, axis)
 
 
 def load_noise_profile(name_or_path: str | Path) -> NoiseProfile:

@@ -260,18 +260,24 @@ def _flag_summary(est, output: str) -> str | None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
+    from fgposer.export import parse_formats
     from fgposer.recording import load_recording
 
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
+    exports = parse_formats(args.export) if args.export else ()
     pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
     live = viz.viewer_url(spawn=args.spawn, connect=args.connect)  # fail before the work
     (est,), _ = pipeline.estimate_methods(
         rec, [method], clock_offset_s=_clock_offset_s(args), reference=args.reference,
         pose=args.pose, heading_axis=args.heading_axis, progress=_progress,
         on_calibrated=_print_calibration)
-    doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd, connect=live)
-    print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}")
+    doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd, connect=live,
+                             exports=exports, unit=args.unit)
+    print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}"
+          + (f"; exported {', '.join(exports)} (poses_online.*"
+             + (", poses_smoothed.*" if est.T_smoothed is not None else "") + ")"
+             if exports else ""))
     if not args.no_rrd:
         print(f"timeline: rerun {Path(args.output) / 'timeline.rrd'}")
     if "online" in doc:
@@ -279,6 +285,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = _flag_summary(est, args.output)
     if summary:
         print(summary)
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from fgposer.export import default_output, export, load_run
+
+    poses = load_run(args.run_dir, smoothed=args.smoothed)
+    out = Path(args.output) if args.output else default_output(args.run_dir, args.format,
+                                                                args.smoothed)
+    export(poses, args.format, out, unit=args.unit)
+    print(f"wrote {out}: {len(poses.t_s)} frames of the {poses.which} estimate as "
+          f"{args.format.upper()}")
     return 0
 
 
@@ -873,6 +891,12 @@ def build_parser() -> argparse.ArgumentParser:
                           "direction of the first steps of walking")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
     run.add_argument("--no-rrd", action="store_true", help="do not write OUT/timeline.rrd")
+    run.add_argument("--export", metavar="FORMATS",
+                     help="also write the poses as bvh, trc, mot and/or sto (comma-separated) "
+                          "in OUT: poses_online.bvh, ... (and poses_smoothed.* for a window "
+                          "method); docs/exports.md")
+    run.add_argument("--unit", choices=("m", "cm", "mm"), default="cm",
+                     help="BVH length unit (default cm; Blender: import with Scale 0.01)")
     viewer = run.add_mutually_exclusive_group()
     viewer.add_argument("--spawn", action="store_true",
                         help="open a rerun viewer and stream the timeline to it as it is written")
@@ -880,6 +904,20 @@ def build_parser() -> argparse.ArgumentParser:
                         help="stream the timeline to a running rerun viewer, e.g. "
                              "rerun+http://127.0.0.1:9876/proxy (or just its port)")
     run.set_defaults(func=_cmd_run)
+
+    export = sub.add_parser("export", help="write a run's poses as BVH, TRC, MOT or STO")
+    export.add_argument("run_dir", metavar="RUN_DIR", help="a folder `fgposer run` wrote")
+    export.add_argument("--format", required=True, choices=("bvh", "trc", "mot", "sto"),
+                        help="bvh (Blender, MotionBuilder, Unity), trc (OpenSim markers: the "
+                             "joint centres), mot (OpenSim joint angles), sto (OpenSense bone "
+                             "orientations); docs/exports.md")
+    export.add_argument("--smoothed", action="store_true",
+                        help="the window's smoothed estimate instead of the online one")
+    export.add_argument("--unit", choices=("m", "cm", "mm"), default="cm",
+                        help="BVH length unit (default cm; Blender: import with Scale 0.01)")
+    export.add_argument("-o", "--output", metavar="FILE",
+                        help="the file to write (default RUN_DIR/poses_online.<format>)")
+    export.set_defaults(func=_cmd_export)
 
     compare = sub.add_parser("compare", help="run several methods, one timeline side by side")
     compare.add_argument("directory", metavar="DIR", help="a recording directory")

@@ -70,15 +70,20 @@ def estimate_methods(
 
 
 def write_run(out: str | os.PathLike, rec: Recording, est: Estimate,
-              timeline: bool = True, connect: str | None = None) -> dict:
+              timeline: bool = True, connect: str | None = None,
+              exports: Sequence[str] = (), unit: str = "cm") -> dict:
     """One method's outputs (poses, frames.csv, calibration.json, metrics.json, and
     timeline.rrd unless ``timeline`` is False) written whole to ``out``, replacing an earlier
     run there; ``connect``: a rerun viewer's URL (``viz.viewer_url``) that gets the timeline
-    as it is written. Returns the metrics document."""
+    as it is written; ``exports``: formats of ``fgposer.export`` (``bvh``, ``trc``, ...)
+    written beside them (BVH lengths in ``unit``). Returns the metrics document."""
     from fgposer import viz
+    from fgposer.export import export_estimate
 
     with staged_directory(out, RUN_MARKER, "an fgposer run output") as stage:
         doc = write_estimate(est, rec, stage)
+        if exports:
+            export_estimate(est, stage, tuple(exports), unit)
         if timeline:
             viz.write_timeline(stage / "timeline.rrd", rec, [est], connect=connect)
     if not timeline and connect:

@@ -94,7 +94,10 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     arrays = {"t_s": est.t_s, "flags": est.flags, "solve_ms": est.solve_ms,
               "dof_names": np.array(est.skeleton.dof_names),
-              "joint_names": np.array(est.skeleton.joint_names)}
+              "joint_names": np.array(est.skeleton.joint_names),
+              # the body model's dimensions, for exports (fgposer.export.load_run)
+              "skeleton_offsets": est.skeleton.offsets,
+              "skeleton_height_m": np.float64(est.skeleton.height_m)}
     for label, T, q in (("online", est.T_online, est.q_online),
                         ("smoothed", est.T_smoothed, est.q_smoothed)):
         if T is None:

@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from fgposer.errors import OutputExistsError
+from fgposer.errors import FgposerError, OutputExistsError
 
 
 def replace_directory(new: Path, target: Path) -> None:
@@ -67,4 +67,29 @@ def staged_directory(target: str | os.PathLike, marker: str, what: str,
         replace_directory(staging, target)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all: into a temporary file beside it, then
+    renamed over it. A failure (no such folder, no permission, a full disk) leaves ``path``
+    as it was and raises FgposerError naming it."""
+    path = Path(path)
+    if path.is_dir():
+        raise FgposerError(f"{path}: is a folder; expected a file name to write")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    except OSError as exc:
+        raise FgposerError(f"{path}: cannot write here ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise FgposerError(f"{path}: cannot write it ({exc.strerror}); nothing written") \
+                from None
         raise

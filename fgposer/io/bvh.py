@@ -33,6 +33,7 @@ from fgposer.errors import FgposerError
 from fgposer.geometry import (
     angle_between,
     euler_to_matrix,
+    matrix_to_euler,
     matrix_to_quat_wxyz,
     quat_wxyz_to_matrix,
     slerp_wxyz,
@@ -510,3 +511,108 @@ def read_bvh(path: str | Path, unit_m: float | None = None,
     if drop_lead_in:
         motion = motion.frames(lead_in_frames(motion))
     return motion
+
+
+# --------------------------------------------------------------------------- writer
+
+# Metres per unit of the lengths a writer may use. BVH files are most often in cm (Mixamo,
+# MotionBuilder, Unity's importer); Blender's importer reads one file unit as one metre, so
+# a cm file is imported with its Scale set to 0.01 (docs/exports.md).
+WRITE_UNITS_M = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+WRITE_ROTATION_ORDER = "ZXY"  # the CMU and Mixamo files' channel order
+# a leaf joint's End Site: the landmark its bone carries at its tip
+_END_SITES = {"head": "head_top", "l_wrist": "l_index", "r_wrist": "r_index",
+              "l_toe": "l_sole_toe", "r_toe": "r_sole_toe"}
+_END_SITE_M = 0.05  # along the bone, for a leaf without such a landmark
+
+
+def _end_site_offset(skeleton, j: int) -> np.ndarray:
+    landmark = skeleton.landmarks.get(_END_SITES.get(skeleton.joint_names[j], ""))
+    if landmark is not None and landmark[0] == j:
+        return np.asarray(landmark[1], dtype=float)
+    direction = skeleton.offsets[j]
+    norm = np.linalg.norm(direction)
+    return _END_SITE_M * (direction / norm if norm > 0 else np.array([0.0, 0.0, 1.0]))
+
+
+def write_bvh(path: str | Path, skeleton, T_world_pelvis: np.ndarray, q: np.ndarray,
+              rate_hz: float, unit: str = "cm", order: str = WRITE_ROTATION_ORDER) -> None:
+    """Write a pose sequence of our body model as a BVH file.
+
+    The hierarchy is our skeleton (joint names as ours, rest OFFSETs its offsets, an End
+    Site at each leaf's tip), the root with 6 channels (position then rotation) and every
+    other joint with 3 rotation channels in ``order``, in degrees. Axes are BVH's Y up:
+    a vector of ours v becomes ``M_OURS_BVH.T @ v`` and a rotation R ``M.T @ R @ M`` (the
+    reader's map backwards). Lengths in ``unit`` (:data:`WRITE_UNITS_M`).
+
+    Args:
+        T_world_pelvis: (F, 4, 4) root poses; q: (F, D) joint angles, rad, in the skeleton's
+            DoF order (both finite; FgposerError otherwise).
+        rate_hz: frames per second (Frame Time = 1 / rate_hz).
+    The file is written whole through a temporary file beside it (never half-written).
+    """
+    from fgposer.body import forward_kinematics
+    from fgposer.io.atomic import write_text_atomic
+
+    if unit not in WRITE_UNITS_M:
+        raise FgposerError(f"unit: expected one of {', '.join(WRITE_UNITS_M)}, got {unit!r}")
+    if sorted(order.upper()) != ["X", "Y", "Z"]:
+        raise FgposerError(f"order: expected a permutation of XYZ, got {order!r}")
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise FgposerError(f"rate_hz: expected a positive frame rate, got {rate_hz}")
+    T = np.asarray(T_world_pelvis, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or q.shape != (len(T), skeleton.n_dof):
+        raise FgposerError(f"write_bvh: expected T_world_pelvis (F, 4, 4) and q (F, "
+                           f"{skeleton.n_dof}), got {T.shape} and {q.shape}")
+    if len(T) == 0 or not (np.isfinite(T).all() and np.isfinite(q).all()):
+        raise FgposerError("write_bvh: expected at least one frame, all of it finite")
+    order = order.upper()
+    scale = 1.0 / WRITE_UNITS_M[unit]
+    M = M_OURS_BVH
+    pose = forward_kinematics(skeleton, T, q)
+    R_world = pose.R_world_joint
+    parents = skeleton.parents
+    R_local = R_world.copy()
+    R_local[:, 1:] = np.swapaxes(R_world[:, parents[1:]], -1, -2) @ R_world[:, 1:]
+    angles = np.degrees(matrix_to_euler(M.T @ R_local @ M, order))  # (F, J, 3)
+    root = (T[:, :3, 3] @ M) * scale  # (M.T @ p) for each row
+    rotation_channels = " ".join(f"{axis}rotation" for axis in order)
+    children = {j: [c for c in range(skeleton.n_joints) if parents[c] == j]
+                for j in range(skeleton.n_joints)}
+
+    lines = ["HIERARCHY"]
+
+    def vec(v: np.ndarray) -> str:
+        return " ".join(f"{x:.6f}" for x in (M.T @ v) * scale)
+
+    def emit(j: int, depth: int) -> None:
+        pad = "  " * depth
+        name = skeleton.joint_names[j]
+        lines.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {name}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}  OFFSET {vec(skeleton.offsets[j] if j else np.zeros(3))}")
+        if j == 0:
+            lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {rotation_channels}")
+        else:
+            lines.append(f"{pad}  CHANNELS 3 {rotation_channels}")
+        for c in children[j]:
+            emit(c, depth + 1)
+        if not children[j]:
+            lines.extend([f"{pad}  End Site", f"{pad}  {{",
+                          f"{pad}    OFFSET {vec(_end_site_offset(skeleton, j))}", f"{pad}  }}"])
+        lines.append(f"{pad}}}")
+
+    emit(0, 0)
+    order_dfs: list[int] = []
+
+    def walk(j: int) -> None:
+        order_dfs.append(j)
+        for c in children[j]:
+            walk(c)
+
+    walk(0)
+    values = np.concatenate([root, angles[:, order_dfs].reshape(len(T), -1)], axis=1)
+    lines += ["MOTION", f"Frames: {len(T)}", f"Frame Time: {1.0 / rate_hz:.8f}"]
+    lines += [" ".join(f"{x:.6f}" for x in row) for row in values]
+    write_text_atomic(path, "\n".join(lines) + "\n")

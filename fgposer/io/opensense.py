@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fgposer.body.segments import JOINT_NAMES, SEGMENT_ALIASES
+from fgposer.body.segments import JOINT_NAMES, SEGMENT_ALIASES, canonical_segment
 from fgposer.errors import FgposerError
 from fgposer.geometry import matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from fgposer.io.imu_files import (
@@ -274,3 +274,46 @@ def _quaternion_cells(table: TextTable, names: tuple[str, ...]) -> np.ndarray:
                                    f"{name!r}: expected a quaternion 'w,x,y,z', got "
                                    f"{cell!r}") from None
     return out
+
+
+# fgposer segment -> the OpenSim body of the Rajagopal / gait2392 models it is (the first
+# of OPENSIM_SEGMENTS' names for it: radius for the forearm, calcn for the foot)
+OPENSIM_BODIES: dict[str, str] = {}
+for _opensim, _ours in OPENSIM_SEGMENTS.items():
+    OPENSIM_BODIES.setdefault(canonical_segment(_ours), _opensim)
+
+
+def write_orientations_sto(path: str | os.PathLike, t_s: np.ndarray,
+                           quat_wxyz: dict[str, np.ndarray], rate_hz: float | None = None,
+                           opensim_version: str = "4.2") -> None:
+    """Write an OpenSense orientation table, the file :func:`read_orientations_sto` reads.
+
+    ``quat_wxyz``: column name (``pelvis_imu``) -> (F, 4) unit quaternions w, x, y, z, at the
+    times ``t_s`` (F,) s. The header is what OpenSim's STOFileAdapter writes (``DataRate``,
+    ``DataType=Quaternion``, ``version=3``, ``OpenSimVersion``, ``endheader``), the cells
+    ``w,x,y,z``. Written whole or not at all; FgposerError for non-finite or non-unit
+    quaternions, a shape that is not (F, 4) or times that do not increase.
+    """
+    from fgposer.io.atomic import write_text_atomic
+
+    t_s = np.asarray(t_s, dtype=float)
+    if t_s.ndim != 1 or not len(t_s) or not np.isfinite(t_s).all() or np.any(np.diff(t_s) <= 0):
+        raise FgposerError("write_orientations_sto: expected increasing finite times (F,)")
+    columns = {}
+    for name, q in quat_wxyz.items():
+        q = np.asarray(q, dtype=float)
+        if q.shape != (len(t_s), 4) or not np.isfinite(q).all() or np.any(
+                np.abs(np.linalg.norm(q, axis=1) - 1.0) > 1e-6):
+            raise FgposerError(f"write_orientations_sto: column {name!r}: expected "
+                               f"({len(t_s)}, 4) finite unit quaternions, got {q.shape}")
+        if not name or any(c in name for c in "\t,"):
+            raise FgposerError(f"write_orientations_sto: bad column name {name!r}")
+        columns[name] = q
+    rate = rate_hz if rate_hz is not None else sample_rate_hz(t_s, fallback=1.0)
+    lines = [f"DataRate={rate:.6f}", "DataType=Quaternion", "version=3",
+             f"OpenSimVersion={opensim_version}", "endheader",
+             "\t".join(["time", *columns])]
+    for f in range(len(t_s)):
+        cells = [f"{t_s[f]:.6f}"] + [",".join(f"{x:.9f}" for x in q[f]) for q in columns.values()]
+        lines.append("\t".join(cells))
+    write_text_atomic(path, "\n".join(lines) + "\n")

@@ -1,8 +1,9 @@
-"""TRC (OpenSim marker file) reading: header lines, then rows of Frame#, Time, X1 Y1 Z1, ...
+"""TRC (OpenSim marker file): header lines, then rows of Frame#, Time, X1 Y1 Z1, ...
 
 Pose2Sim writes its triangulated keypoints as TRC (``pose-3d/*.trc``). :func:`read_trc` reads
 the markers, converting the positions to m (``Units`` mm, cm or m in the header), and
-:attr:`TrcMarkers.p_world_m` turns the file's Y-up axes into our Z-up world. A malformed file
+:attr:`TrcMarkers.p_world_m` turns the file's Y-up axes into our Z-up world; :func:`write_trc`
+writes markers the same way back. A malformed file
 raises :class:`~fgposer.io.openpose.OpenPoseError`, as the OpenPose JSON readers do.
 """
 
@@ -15,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from fgposer.errors import FgposerError
 from fgposer.io.bvh import M_OURS_BVH
 from fgposer.io.openpose import OpenPoseError
+from fgposer.timing import sample_rate_hz
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,3 +86,44 @@ def read_trc(path: str | os.PathLike) -> TrcMarkers:
         t_s=data[:, 1],
         p_trc_m=data[:, 2:].reshape(len(data), len(names), 3) * _TRC_UNITS_M[units],
     )
+
+
+def write_trc(path: str | os.PathLike, marker_names: list[str] | tuple[str, ...],
+              t_s: np.ndarray, p_world_m: np.ndarray, units: str = "m") -> None:
+    """Write markers as an OpenSim TRC file (the layout Pose2Sim and OpenSim write).
+
+    ``p_world_m`` (F, M, 3) m in our Z-up world is written Y up as Pose2Sim writes its
+    triangulations from a Z-up calibration world ((x', y', z') = (y, z, x) of ours: the
+    inverse of :attr:`TrcMarkers.p_world_m`), in ``units`` (m, cm or mm). OpenSim needs only
+    Y up; the heading is the pelvis's free joint's to find. Frame# counts from 1, Time
+    is ``t_s``. Finite positions only (FgposerError otherwise); written whole or not at all.
+    """
+    from fgposer.io.atomic import write_text_atomic
+
+    if units not in _TRC_UNITS_M:
+        raise FgposerError(f"units: expected one of {', '.join(_TRC_UNITS_M)}, got {units!r}")
+    p = np.asarray(p_world_m, dtype=float)
+    t_s = np.asarray(t_s, dtype=float)
+    names = [str(n) for n in marker_names]
+    if p.ndim != 3 or p.shape[1:] != (len(names), 3) or t_s.shape != (len(p),) or not len(p):
+        raise FgposerError(f"write_trc: expected t_s (F,) and p_world_m (F, {len(names)}, 3) "
+                           f"with F > 0, got {t_s.shape} and {p.shape}")
+    if not (np.isfinite(p).all() and np.isfinite(t_s).all()):
+        raise FgposerError("write_trc: expected finite positions and times")
+    if any("\t" in n or not n for n in names):
+        raise FgposerError("write_trc: marker names must be non-empty and hold no tab")
+    rate = sample_rate_hz(t_s, fallback=1.0)
+    p_trc = (p @ M_OURS_BVH) / _TRC_UNITS_M[units]  # rows of M.T @ v
+    F, n = len(p), len(names)
+    lines = [
+        f"PathFileType\t4\t(X/Y/Z)\t{Path(path).name}",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
+        "OrigDataStartFrame\tOrigNumFrames",
+        f"{rate:g}\t{rate:g}\t{F}\t{n}\t{units}\t{rate:g}\t1\t{F}",
+        "Frame#\tTime\t" + "\t".join(f"{name}\t\t" for name in names),
+        "\t\t" + "\t".join(f"X{k}\tY{k}\tZ{k}" for k in range(1, n + 1)),
+        "",
+    ]
+    for f in range(F):
+        lines.append(f"{f + 1}\t{t_s[f]:.6f}\t" + "\t".join(f"{x:.6f}" for x in p_trc[f].ravel()))
+    write_text_atomic(path, "\n".join(lines) + "\n")

@@ -47,6 +47,7 @@ class Sequence:
     weights: str | None = None  # a weights TOML for every method (e.g. from fgposer tune)
     series: bool = False  # also keep per-frame and per-joint errors (for the plots)
     drop_sensors: tuple[str, ...] = ()  # sensors taken off the layout (fewer-IMU runs)
+    unit_m: float | None = None  # metres per BVH length unit (None: told from the height)
 
     def key(self) -> str:
         """Cache key: the spec, the weights file's content and fgposer's version."""
@@ -97,7 +98,7 @@ def _motion(seq: Sequence):
     if seq.motion.startswith("walk:"):
         _, path, seconds = seq.motion.split(":")
         return load_motion("walk", walk=WalkParams(path=path, duration_s=float(seconds)))[0]
-    return load_motion(seq.motion)[0]
+    return load_motion(seq.motion, unit_m=seq.unit_m)[0]
 
 
 def run_sequence(seq: Sequence) -> dict:

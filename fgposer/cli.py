@@ -105,12 +105,14 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _load_motion(args: argparse.Namespace):
-    from fgposer.pipeline import load_motion
+    from fgposer.pipeline import load_motion, parse_unit
     from fgposer.sim.walk import WalkParams
 
     walk = WalkParams(height_m=args.height, speed_m_s=args.speed, path=args.path,
                       duration_s=args.duration) if args.motion == "walk" else None
-    return load_motion(args.motion, args.mapping, walk)
+    template = Path(f"{Path(args.output).resolve()}.mapping.toml")
+    return load_motion(args.motion, args.mapping, walk, unit_m=parse_unit(args.unit),
+                       template=template)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -739,11 +741,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     from fgposer.bench import dask_client, plot_sweeps, run_suite, suite, sweeps
     from fgposer.imu import load_sensor_layout
+    from fgposer.pipeline import parse_unit
 
     if args.scheduler_timeout <= 0:
         raise FgposerError(f"--scheduler-timeout {args.scheduler_timeout}: expected seconds > 0")
     out = Path(args.output)
     layout = load_sensor_layout(args.sensors)  # a bad name or file fails here, before any run
+    unit_m = parse_unit(args.unit)
     counts = [int(c) for c in str(args.cameras).split(",")]
     where = (f"on the Dask cluster at {args.scheduler}" if args.scheduler
              else f"{args.jobs} processes")
@@ -763,6 +767,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             if args.config:
                 seqs = [replace(s, weights=args.config) for s in seqs]
             seqs = [replace(s, sensors=args.sensors) for s in seqs]
+            if unit_m is not None:
+                seqs = [s if s.motion.startswith("walk:") else replace(s, unit_m=unit_m)
+                        for s in seqs]
             result = run_suite(seqs, out / "cache", jobs=args.jobs, executor=client,
                                progress=_progress(f"bench, {n} camera(s)", "sequence"))
             everything[f"cameras_{n}"] = result.results
@@ -864,7 +871,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--speed", type=float, default=1.2, metavar="M/S")
     sim.add_argument("--height", type=float, default=1.75, metavar="M",
                      help="subject height for the walk (a BVH sets its own)")
-    sim.add_argument("--mapping", metavar="PATH", help="BVH joint-name mapping TOML")
+    sim.add_argument("--mapping", metavar="PATH",
+                     help="BVH joint-name mapping TOML ([joints] l_hip = \"TheirThigh\"); "
+                          "when the names are not matched, a template is written to "
+                          "OUT.mapping.toml")
+    sim.add_argument("--unit", metavar="UNIT",
+                     help="BVH length unit: m, cm, mm, inch, cmu or metres per unit (default: "
+                          "told from the figure's height)")
     sim.add_argument("-o", "--output", required=True, metavar="DIR")
     sim.add_argument("--overwrite", action="store_true")
     sim.set_defaults(func=_cmd_simulate)
@@ -1111,6 +1124,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the IMU layout of every sequence: a shipped name "
                             "(totalcapture13, sparse6) or a layout TOML (default "
                             "totalcapture13)")
+    bench.add_argument("--unit", metavar="UNIT",
+                       help="the BVH clips' length unit: m, cm, mm, inch, cmu or metres per "
+                            "unit (default: told from each figure's height)")
     bench.add_argument("-o", "--output", default="bench-out", metavar="OUT")
     bench.set_defaults(func=_cmd_bench)
 

@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from fgposer.body import Skeleton
+from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.results import write_estimate
@@ -23,10 +24,13 @@ COMPARE_MARKER = "timeline.rrd"
 
 
 def load_motion(source: str = "walk", mapping: str | os.PathLike | None = None,
-                walk=None, unit_m: float | None = None):
+                walk=None, unit_m: float | None = None,
+                template: str | os.PathLike | None = None):
     """A motion to simulate: the procedural walk (``source = "walk"``, ``walk`` its
     ``WalkParams``) or a BVH file retargeted to our skeleton, with the calibration protocol
-    (the still hold, the foot stamp) in front. Returns (motion, retarget report or None)."""
+    (the still hold, the foot stamp) in front. ``unit_m``: metres per BVH length unit (None:
+    told from the figure's height); ``template``: where to write a joint-mapping template
+    when the BVH's names are not matched. Returns (motion, retarget report or None)."""
     from fgposer.io.bvh import read_bvh
     from fgposer.sim.protocol import prepend_tpose
     from fgposer.sim.retarget import load_mapping, retarget
@@ -35,8 +39,28 @@ def load_motion(source: str = "walk", mapping: str | os.PathLike | None = None,
     if source == "walk":
         return make_walk(walk or WalkParams()), None
     bvh = read_bvh(source, unit_m=unit_m, drop_lead_in=True)
-    motion, report = retarget(bvh, load_mapping(mapping) if mapping else None)
+    motion, report = retarget(bvh, load_mapping(mapping) if mapping else None,
+                              template=template)
     return prepend_tpose(motion), report
+
+
+def parse_unit(text: str | None, flag: str = "--unit") -> float | None:
+    """A BVH length unit: a name of ``fgposer.io.bvh.UNIT_CANDIDATES_M`` (m, cm, mm, inch,
+    cmu) or metres per file unit as a number; None for None. FgposerError naming ``flag``."""
+    from fgposer.io.bvh import UNIT_CANDIDATES_M
+
+    if text is None:
+        return None
+    if text in UNIT_CANDIDATES_M:
+        return UNIT_CANDIDATES_M[text]
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (0 < value < float("inf")):
+        raise FgposerError(f"{flag} {text!r}: expected {', '.join(UNIT_CANDIDATES_M)} or metres "
+                           f"per file unit (a positive number, e.g. 0.0254)")
+    return value
 
 
 def estimate_methods(
@@ -114,4 +138,5 @@ def check_output(path: str | os.PathLike, marker: str, what: str) -> None:
     check_target(path, marker, what)
 
 
-__all__ = ["check_output", "estimate_methods", "load_motion", "write_comparison", "write_run"]
+__all__ = ["check_output", "estimate_methods", "load_motion", "parse_unit", "write_comparison",
+           "write_run"]

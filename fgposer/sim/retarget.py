@@ -47,26 +47,29 @@ _SIDE_NAMES: dict[str, tuple[str, ...]] = {
             "{S}UpperLeg", "{s}_hip", "thigh_{s}"),
     "knee": ("{s}Shin", "{S}Leg", "{S}Knee", "{s}tibia", "{S}Shin", "{S}LowerLeg",
              "{s}_knee", "calf_{s}", "{S}_Calf"),
-    "ankle": ("{s}Foot", "{S}Foot", "{S}Ankle", "{s}foot", "{s}_ankle", "foot_{s}",
+    # an Ankle before a Foot: SMPL's L_Foot is the toe joint, below its L_Ankle
+    "ankle": ("{S}Ankle", "{s}_ankle", "{s}Foot", "{S}Foot", "{s}foot", "foot_{s}",
               "{S}_Foot"),
     "toe": ("{S}ToeBase", "{S}Toe", "{s}toes", "{S}Toes", "{s}Toe", "{s}_toe", "toe_{s}",
-            "{S}_ToeBase"),
+            "{S}_ToeBase", "ball_{s}", "{S}Toe0", "{S}_Foot", "{S}Toe_End"),
     "shoulder": ("{s}Shldr", "{S}Arm", "{S}UpperArm", "{s}humerus", "{S}UpArm",
                  "{S}Shoulder", "{s}_shoulder", "upperarm_{s}", "{S}_Upperarm"),
     "elbow": ("{s}ForeArm", "{S}ForeArm", "{S}Elbow", "{s}radius", "{S}LowerArm",
               "{s}_elbow", "lowerarm_{s}", "{S}_Forearm"),
     "wrist": ("{s}Hand", "{S}Hand", "{S}Wrist", "{s}hand", "{s}wrist", "{s}_wrist", "hand_{s}",
               "{S}_Hand"),
-    "clavicle": ("{s}Collar", "{S}Collar", "{S}Shoulder", "{s}clavicle", "{S}Clavicle",
-                 "clavicle_{s}", "{S}_Clavicle"),
+    "clavicle": ("{s}Collar", "{S}Collar", "{S}_Collar", "{S}Shoulder", "{s}clavicle",
+                 "{S}Clavicle", "clavicle_{s}", "{S}_Clavicle"),
 }
 _MIDLINE_NAMES: dict[str, tuple[str, ...]] = {
     "pelvis": ("hip", "Hips", "pelvis", "Pelvis", "root", "Root", "Hip"),
-    "spine1": ("abdomen", "LowerBack", "lowerback", "Spine", "spine", "spine_01", "Abdomen",
-               "Waist"),
-    "spine2": ("Chest", "Spine1", "spine_02", "thorax", "Spine2", "Spine01"),
-    "spine3": ("chest", "Chest2", "Spine1", "Spine2", "upperback", "spine_03", "Spine3",
-               "Spine02"),
+    # "Spine1" is the lowest spine bone in SMPL (Spine1-3) but the second in Mixamo (Spine,
+    # Spine1, Spine2) and Noitom (Spine-Spine3): the top one is matched first, the lowest last
+    "spine1": ("abdomen", "LowerBack", "lowerback", "Spine", "spine", "Waist", "spine_01",
+               "Abdomen", "Spine1", "Chest"),
+    "spine2": ("Chest", "Chest3", "Spine1", "spine_02", "upperback", "Spine2", "Spine01"),
+    "spine3": ("Chest4", "chest", "Chest2", "Spine3", "Spine2", "Spine1", "thorax",
+               "upperback", "spine_03", "Spine02"),
     "neck": ("lowerneck", "neck", "Neck", "neck_01", "NeckTwist01"),
     "head": ("head", "Head"),
 }
@@ -94,20 +97,93 @@ def _candidates(joint: str) -> list[str]:
 
 
 # namespace prefixes of exporters, taken off a BVH joint's name before matching (an
-# "ns:" namespace, Reallusion's CC_Base_, 3ds Max's Bip01)
-_PREFIX = re.compile(r"^(?:.*:)?(?:CC_Base_|Bip0*1[ _])?", re.IGNORECASE)
+# "ns:" namespace such as Mixamo's "mixamorig:", Reallusion's CC_Base_, 3ds Max's "Bip01 ",
+# Unreal's and Rokoko's none)
+_PREFIX = re.compile(r"^(?:.*:)?(?:CC_Base_|Bip0*1[ _]?|Biped_|Character1_|DEF[-_])?",
+                     re.IGNORECASE)
+_SEPARATORS = re.compile(r"[\s_.\-]+")
 
 
-def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None) -> dict[str, str]:
-    """Our joint name -> BVH joint name, for every joint that has a match (matched by name,
-    case-insensitively, with and without an exporter's namespace prefix)."""
+def normalised_name(name: str) -> str:
+    """A joint name as matched: exporter prefix off, case and separators ignored
+    (``"mixamorig:Left_Up Leg"`` -> ``"leftupleg"``)."""
+    return _SEPARATORS.sub("", _PREFIX.sub("", name)).lower()
+
+
+def _by_hierarchy(bvh: BvhMotion) -> dict[str, str]:
+    """The legs from the hierarchy alone: the two chains that hang furthest below the root
+    at rest, hip, knee, ankle (and toe) by depth, the left one on the figure's +y (BVH +X).
+    Empty when there are not two chains of at least three joints going down."""
+    rest = bvh.rest_positions()
+    height = float(np.ptp(rest[:, 2])) or 1.0
+    children = {j: [c for c in range(bvh.n_joints) if bvh.parents[c] == j]
+                for j in range(bvh.n_joints)}
+
+    def chain(j: int) -> list[int]:
+        out = [j]
+        while children[out[-1]]:
+            # follow the child furthest down (the leg, not a twist or share bone beside it)
+            out.append(min(children[out[-1]], key=lambda c: rest[c, 2]))
+        return [k for k in out if not bvh.is_end_site[k]]
+
+    # a leg starts at a joint below which the chain drops by more than a third of the height
+    starts = [j for j in range(1, bvh.n_joints) if not bvh.is_end_site[j]
+              and rest[chain(j)[-1], 2] < rest[j, 2] - height / 3
+              and rest[bvh.parents[j], 2] > rest[j, 2] - 0.02 * height]
+    legs = []
+    for j in sorted(starts, key=lambda j: bvh.parents[j]):
+        if any(j in chain(k) for k in legs) or any(k in chain(j) for k in legs):
+            continue
+        legs.append(j)
+    if len(legs) != 2:
+        return {}
+    out = {}
+    for side, j in zip(("r", "l"), sorted(legs, key=lambda j: rest[j, 1]), strict=True):
+        joints = chain(j)
+        if len(joints) < 3:
+            return {}
+        for name, k in zip(("hip", "knee", "ankle", "toe"), joints, strict=False):
+            out[f"{side}_{name}"] = bvh.joint_names[k]
+    root = next(j for j in range(bvh.n_joints) if bvh.parents[j] < 0)
+    out["pelvis"] = bvh.joint_names[root]
+    return out
+
+
+REQUIRED_JOINTS = ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
+
+
+def mapping_template(bvh: BvhMotion, mapping: dict[str, str]) -> str:
+    """A ``[joints]`` mapping TOML for ``bvh``: every joint of ours, matched ones filled in,
+    the others commented out, and the BVH's joint names listed to choose from."""
+    names = [n for n, end in zip(bvh.joint_names, bvh.is_end_site, strict=True) if not end]
+    lines = [f"# joint mapping for {bvh.source}: our joint = \"the BVH joint\"",
+             "# the BVH's joints: " + ", ".join(names), "[joints]"]
+    for joint in JOINT_NAMES:
+        if joint in mapping:
+            lines.append(f'{joint} = "{mapping[joint]}"')
+        else:
+            lines.append(f'# {joint} = ""' + ("  # required" if joint in REQUIRED_JOINTS
+                                              else ""))
+    return "\n".join(lines) + "\n"
+
+
+def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None,
+                  template: str | Path | None = None) -> dict[str, str]:
+    """Our joint name -> BVH joint name, for every joint that has a match.
+
+    Matched by the names of the common families (:data:`_SIDE_NAMES`,
+    :data:`_MIDLINE_NAMES`) after :func:`normalised_name` (prefix, case and separators off);
+    legs the names do not find are taken from the hierarchy (:func:`_by_hierarchy`).
+    ``overrides`` come first. When the pelvis, hips, knees or ankles stay unmatched:
+    FgposerError listing the BVH's joints, after writing :func:`mapping_template` to
+    ``template`` when given."""
     overrides = overrides or {}
-    present = {name.lower(): name for name in bvh.joint_names}
+    present: dict[str, str] = {}
     for name in bvh.joint_names:
-        present.setdefault(_PREFIX.sub("", name).lower(), name)
+        present.setdefault(normalised_name(name), name)
     used, mapping = set(), {}
     for joint, name in overrides.items():
-        if joint not in Skeleton.from_height(1.75).joint_names:
+        if joint not in JOINT_NAMES:
             raise FgposerError(f"joint mapping: {joint!r} is not one of our joints")
         if name not in bvh.joint_names:
             raise FgposerError(f"joint mapping: {joint} = {name!r}: no such joint in "
@@ -118,16 +194,27 @@ def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None) -> di
         if joint in mapping:
             continue
         for candidate in _candidates(joint):
-            name = present.get(candidate.lower())
+            name = present.get(normalised_name(candidate))
             if name is not None and name not in used:
                 mapping[joint] = name
                 used.add(name)
                 break
-    missing = [j for j in ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle",
-                           "r_ankle") if j not in mapping]
+    if any(j not in mapping for j in REQUIRED_JOINTS[1:]):
+        for joint, name in _by_hierarchy(bvh).items():
+            if joint not in mapping and name not in used:
+                mapping[joint] = name
+                used.add(name)
+    missing = [j for j in REQUIRED_JOINTS if j not in mapping]
     if missing:
-        raise FgposerError(f"{bvh.source}: found no BVH joint for {missing}; give a mapping "
-                         f"file ([joints] {missing[0]} = \"TheirName\")")
+        names = [n for n, end in zip(bvh.joint_names, bvh.is_end_site, strict=True) if not end]
+        where = ""
+        if template is not None:
+            from fgposer.io.atomic import write_text_atomic
+
+            write_text_atomic(template, mapping_template(bvh, mapping))
+            where = f"; wrote a mapping template to fill in: {template} (pass it with --mapping)"
+        raise FgposerError(f"{bvh.source}: found no BVH joint for {', '.join(missing)} among "
+                           f"its joints {', '.join(names)}{where}")
     return mapping
 
 
@@ -341,13 +428,15 @@ def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iteration
 
 
 def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: float = 60.0,
-             iterations: int = 6) -> tuple[Motion, RetargetReport]:
+             iterations: int = 6, template: str | Path | None = None
+             ) -> tuple[Motion, RetargetReport]:
     """A Motion of our Skeleton that follows the BVH motion, resampled to ``rate_hz``.
 
-    ``mapping`` overrides the automatic name matching (our joint -> BVH joint). Returns the
-    motion and a report of how closely it follows the BVH.
+    ``mapping`` overrides the automatic name matching (our joint -> BVH joint); when the
+    matching fails, a mapping template is written to ``template`` (see
+    :func:`joint_mapping`). Returns the motion and a report of how closely it follows the BVH.
     """
-    names = joint_mapping(bvh, mapping)
+    names = joint_mapping(bvh, mapping, template)
     if abs(bvh.rate_hz - rate_hz) > 1e-6:
         bvh = bvh.resample(rate_hz)
     R_bvh, p_bvh = bvh.forward()

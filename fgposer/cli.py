@@ -117,7 +117,7 @@ def _load_motion(args: argparse.Namespace):
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from fgposer.imu import load_sensor_layout
-    from fgposer.io.camera_rig import load_camera_rig
+    from fgposer.io.calibration_toml import read_cameras
     from fgposer.sim.cameras import cameras_for_motion
     from fgposer.sim.noise import load_noise_profile
     from fgposer.sim.simulate import save_simulation, simulate
@@ -128,7 +128,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.cameras.isdigit():
         cameras = cameras_for_motion(motion, int(args.cameras))
     else:
-        cameras = load_camera_rig(args.cameras)
+        cameras = list(read_cameras(args.cameras).values())  # fgposer's or Pose2Sim's
     sim = simulate(motion, sensors, cameras, noise, args.seed, keypoint_layout=args.layout)
     out = save_simulation(sim, args.output, overwrite=args.overwrite)
     print(f"wrote {out}: {motion.name}, {motion.duration_s:.1f} s, {len(sensors)} IMUs "
@@ -709,9 +709,20 @@ def _import_live_log(args: argparse.Namespace) -> int:
     return 0
 
 
+def _save_cameras(cameras, path, dialect: str) -> None:
+    """A camera file in fgposer's rig dialect or Pose2Sim's; both read everywhere."""
+    if dialect == "pose2sim":
+        from fgposer.io.calibration_toml import write_calibration_toml
+
+        write_calibration_toml(cameras, path)
+    else:
+        from fgposer.io.camera_rig import save_camera_rig
+
+        save_camera_rig(cameras, path)
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from fgposer import camera_calibration as cc
-    from fgposer.io.camera_rig import save_camera_rig
 
     if args.what == "intrinsics":
         result = cc.calibrate_cli_intrinsics(args.inputs, args.board, args.square)
@@ -723,15 +734,16 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             raise FgposerError("calibrate floor: expected one IMAGE and --intrinsics TOML")
         camera = cc.calibrate_cli_floor(args.inputs[0], args.intrinsics, args.board,
                                         args.square, name=args.name, yaw_deg=args.yaw)
-        save_camera_rig([camera], args.output)
+        _save_cameras([camera], args.output, args.dialect)
         print(f"wrote {args.output}: camera {camera.name} at "
               f"{np.round(camera.position_world, 3).tolist()} m (world z up, floor z = 0)")
     else:  # import
-        from fgposer.io.calibration_toml import read_calibration_toml
+        from fgposer.io.calibration_toml import read_cameras
 
-        cameras = list(read_calibration_toml(args.inputs[0]).values())
-        save_camera_rig(cameras, args.output)
-        print(f"wrote {args.output}: {len(cameras)} cameras from {args.inputs[0]}")
+        cameras = list(read_cameras(args.inputs[0]).values())
+        _save_cameras(cameras, args.output, args.dialect)
+        print(f"wrote {args.output}: {len(cameras)} cameras from {args.inputs[0]}"
+              f" ({args.dialect})")
     return 0
 
 
@@ -857,7 +869,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"sensor layout: {', '.join(available_sensor_layouts())} (default "
                           f"totalcapture13), or a TOML file")
     sim.add_argument("--cameras", default="1", metavar="N|PATH",
-                     help="number of cameras placed around the motion, or a camera rig TOML")
+                     help="number of cameras placed around the motion, or a camera file: "
+                          "fgposer's rig TOML or a Pose2Sim calibration TOML")
     sim.add_argument("--noise", default="realistic", metavar="NAME|PATH",
                      help=f"noise profile: {', '.join(available_noise_profiles())} (default "
                           f"realistic), or a TOML file")
@@ -1096,6 +1109,10 @@ def build_parser() -> argparse.ArgumentParser:
     calib.add_argument("--yaw", type=float, default=0.0, metavar="DEG",
                        help="for floor: turn the world about z (180 if the board lies the "
                             "other way round)")
+    calib.add_argument("--dialect", choices=("fgposer", "pose2sim"), default="fgposer",
+                       help="for floor and import: write fgposer's rig TOML ([camera.<name>]) "
+                            "or Pose2Sim's calibration TOML ([cam_01] matrix, distortions, "
+                            "rotation, translation); every command reads both")
     calib.add_argument("-o", "--output", required=True, metavar="TOML")
     calib.set_defaults(func=_cmd_calibrate)
 

@@ -209,3 +209,36 @@ def _listed(cameras: dict[str, Camera], keys: list[str]) -> str:
 
 __all__ = ["CalibrationError", "camera_from_table", "find_camera", "read_calibration_toml",
            "read_cameras"]
+
+
+def write_calibration_toml(cameras: list[Camera] | tuple[Camera, ...],
+                           path: str | os.PathLike) -> None:
+    """Write cameras as a Pose2Sim calibration TOML (what Pose2Sim's ``calibration.py``
+    writes and :func:`read_cameras` reads back): one ``[cam_NN]`` table per camera with
+    ``name``, ``size`` [width, height], ``matrix``, ``distortions`` (k1 k2 p1 p2, and k3 when
+    it is not 0), ``rotation`` (Rodrigues, world -> camera), ``translation`` (m) and
+    ``fisheye = false``, then ``[metadata]``. Written whole or not at all."""
+    import tomli_w
+
+    from fgposer.geometry import log_so3
+    from fgposer.io.atomic import write_text_atomic
+
+    if not cameras:
+        raise CalibrationError(f"{path}: no cameras to write")
+    names = [c.name for c in cameras]
+    if len(set(names)) != len(names):
+        raise CalibrationError(f"{path}: camera names must be unique, got {names}")
+    doc: dict[str, Any] = {}
+    for k, camera in enumerate(cameras, start=1):
+        dist = [float(x) for x in camera.dist]
+        doc[f"cam_{k:02d}"] = {
+            "name": camera.name,
+            "size": [float(camera.width_px), float(camera.height_px)],
+            "matrix": [[float(x) for x in row] for row in camera.K],
+            "distortions": dist if dist[4] != 0.0 else dist[:4],
+            "rotation": [float(x) for x in log_so3(camera.R_cam_world)],
+            "translation": [float(x) for x in camera.t_cam_world],
+            "fisheye": False,
+        }
+    doc["metadata"] = {"adjusted": False, "error": 0.0}
+    write_text_atomic(path, tomli_w.dumps(doc))

@@ -21,11 +21,16 @@ BALANCING = SESSION / "S00_P00_T01_BalancingTrial"
 SPORTS2D = SHARED / "data" / "sports2d" / "demo.mp4"
 
 
-def _models_dir() -> Path:
+CLIP = Path(__file__).resolve().parent / "data" / "walk_sports2d_12frames.mp4"
+
+
+def _models_dir(name: str = "movenet_thunder") -> Path:
+    """Skip unless ``name`` is found (the bundled default alone does not count for others)."""
     try:
-        return models.find_models_dir()
+        return models.model_path(name).parent
     except FileNotFoundError as exc:
-        pytest.skip(f"ONNX models not found (build them as in tools/build_models.md): {exc}")
+        pytest.skip(f"ONNX model {name} not found (build it as in tools/build_models.md): "
+                    f"{exc}")
 
 
 def _frames(path: Path, n: int) -> list[np.ndarray]:
@@ -47,15 +52,15 @@ def _frames(path: Path, n: int) -> list[np.ndarray]:
 def movenet():
     from fgposer.detect import MoveNet
 
-    _models_dir()
-    return MoveNet("lightning")
+    return MoveNet("lightning")  # found on every machine: the package ships it
 
 
 @pytest.fixture(scope="module")
 def blazepose():
     from fgposer.detect import BlazePose
 
-    _models_dir()
+    _models_dir("pose_landmark_full")
+    _models_dir("pose_detection")
     return BlazePose("full")
 
 
@@ -64,8 +69,38 @@ def blazepose():
 def test_missing_models_dir_lists_places_and_build_doc(tmp_path, monkeypatch):
     monkeypatch.setenv(models.ENV_VAR, str(tmp_path / "nowhere"))
     with pytest.raises(FileNotFoundError, match="build_models.md") as info:
-        models.model_path("movenet_lightning")
+        models.model_path("movenet_thunder")
     assert str(tmp_path / "nowhere") in str(info.value)
+    assert str(models.BUNDLED_DIR) in str(info.value)
+
+
+def test_the_default_model_ships_with_the_package(tmp_path, monkeypatch):
+    """With nothing on the search path, the default model is the package's own copy, with
+    its licence notice and the checksum of the recipe's output beside it."""
+    import hashlib
+
+    monkeypatch.setenv(models.ENV_VAR, str(tmp_path / "nowhere"))
+    path = models.model_path("movenet_lightning")
+    assert path == models.BUNDLED_DIR / "movenet_lightning.onnx"
+    notice = (models.BUNDLED_DIR / "NOTICE.txt").read_text()
+    assert "Apache License, Version 2.0" in notice
+    assert hashlib.sha256(path.read_bytes()).hexdigest() in notice
+    assert "Apache License" in (models.BUNDLED_DIR / "LICENSE-Apache-2.0.txt").read_text()
+
+
+def test_bundled_model_detects_the_shipped_clip(tmp_path, monkeypatch):
+    """The shipped default model on a shipped clip (12 frames of the Sports2D demo walk,
+    BSD-3-Clause, tests/data/LICENSE-sports2d.txt): needs nothing outside the repository."""
+    from fgposer.detect import MoveNet
+
+    monkeypatch.setenv(models.ENV_VAR, str(tmp_path / "nowhere"))
+    track = detect_video(CLIP, MoveNet("lightning"))
+    assert track.uv_px.shape == (12, 17, 2)
+    assert (track.conf > 0.3).mean() > 0.8
+    y = np.nanmedian(track.uv_px[..., 1], axis=0)  # image rows, down
+    i = COCO17.index
+    assert (y[i("nose")] < y[i("left_shoulder")] < y[i("left_hip")] < y[i("left_knee")]
+            < y[i("left_ankle")])
     with pytest.raises(ValueError, match="unknown model"):
         models.model_path("no_such_model")
 

@@ -1,8 +1,12 @@
-"""Where the ONNX keypoint models live: an explicit path, ``$FGPOSER_MODELS``, or ../shared/models.
+"""Where the ONNX keypoint models live: an explicit path, ``$FGPOSER_MODELS``, ../shared/models,
+and last the package itself, which ships the default model (MoveNet Lightning, Apache-2.0,
+``fgposer/detect/bundled/`` with its licence notice), so that ``pip install .`` then
+``fgposer detect video.mp4`` works on a machine with nothing else.
 
 Nothing is ever downloaded: a model that is not found raises a ``FileNotFoundError`` that
 lists every place searched and points at ``tools/build_models.md``, which explains how to
-build the files from registry packages with the standard converters.
+build the files from registry packages with the standard converters
+(``tools/models/make_models.sh``).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ MODEL_FILES: dict[str, str] = {
 }
 
 _REPO_ROOT = Path(__file__).resolve().parents[2]
+BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"  # the default model, shipped
 
 
 def candidate_dirs(models_dir: str | os.PathLike[str] | None = None) -> list[Path]:
@@ -35,14 +40,16 @@ def candidate_dirs(models_dir: str | os.PathLike[str] | None = None) -> list[Pat
     Returns:
         ``[models_dir]``, or ``[$FGPOSER_MODELS]`` when that variable is set, else
         ``./../shared/models`` (relative to the current directory) and
-        ``<repository>/../shared/models``.
+        ``<repository>/../shared/models``; then, unless ``models_dir`` is given, the
+        package's :data:`BUNDLED_DIR` (which holds the default model only).
     """
     if models_dir is not None:
         return [Path(models_dir)]
     env = os.environ.get(ENV_VAR)
     if env:
-        return [Path(env)]
-    dirs = [Path.cwd().parent / "shared" / "models", _REPO_ROOT.parent / "shared" / "models"]
+        return [Path(env), BUNDLED_DIR]
+    dirs = [Path.cwd().parent / "shared" / "models", _REPO_ROOT.parent / "shared" / "models",
+            BUNDLED_DIR]
     out: list[Path] = []
     for d in dirs:
         if d.resolve() not in [o.resolve() for o in out]:

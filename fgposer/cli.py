@@ -1045,7 +1045,8 @@ def build_parser() -> argparse.ArgumentParser:
         "import", help="a recording from your own IMU files, keypoints and calibration",
         description="Read a lab's own files into a recording for fgposer run. IMUs: "
                     "xsens:DIR (MT Manager .txt exports), dot:DIR (Movella DOT CSV), "
-                    "sto:FILE (OpenSense orientations), csv:DIR (any CSV, with columns.toml). "
+                    "sto:FILE (OpenSense orientations), csv:DIR (any CSV, with columns.toml), "
+                    "totalcapture:SEQ_DIR (a TotalCapture sequence). "
                     "Keypoints: openpose:DIR@CAMERA or fgposer:DETECT_OUT[@CAMERA], one per "
                     "camera. See docs/recording-format.md for how each field is read.")
     imp.add_argument("-o", "--output", required=True, metavar="REC",
@@ -1056,7 +1057,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a raw log of fgposer live (--log): its setup and samples, instead "
                           "of --height/--imu/--keypoints")
     imp.add_argument("--imu", metavar="FORMAT:PATH",
-                     help="xsens:DIR | dot:DIR | sto:FILE | csv:DIR")
+                     help="xsens:DIR | dot:DIR | sto:FILE | csv:DIR | totalcapture:SEQ_DIR "
+                          "(a TotalCapture sequence folder, docs/real-data.md)")
     imp.add_argument("--imu-mapping", metavar="FILE",
                      help="which sensor is on which segment: an OpenSense myIMUMappings.xml, "
                           "or a TOML with [imu.<file stem or sensor id>] segment = \"...\"")

@@ -67,6 +67,8 @@ IMU_FORMATS = {
     "xsens": "a folder of Xsens MT Manager .txt exports (or one file)",
     "dot": "a folder of Movella DOT CSV exports (or one file)",
     "sto": "an OpenSense orientation table (.sto)",
+    "totalcapture": "a TotalCapture sequence folder (S1/acting1/ with "
+                    "*_Xsens_AuxFields.sensors) or one .sensors file",
     "csv": f"a folder of CSV files with a {DEFAULT_COLUMNS_FILE} column mapping (or one file)",
 }
 KEYPOINT_FORMATS = {
@@ -136,6 +138,10 @@ def read_imu_source(source: Source, columns: str | os.PathLike | None = None,
             return read_dot_folder(path)
         samples = read_dot_csv(path)
         return {samples.sensor_id: samples}
+    if source.format == "totalcapture":
+        from fgposer.io.totalcapture import read_imu_folder
+
+        return read_imu_folder(path)
     if source.format == "sto":
         if sto_world not in STO_WORLDS:
             raise ImportFilesError(f"--sto-world {sto_world!r}: expected one of "
@@ -204,6 +210,10 @@ def _key(name: str) -> str:
 
 
 def _segment_of_name(name: str) -> str | None:
+    from fgposer.io.totalcapture import SENSOR_SEGMENTS
+
+    if name in SENSOR_SEGMENTS:  # TotalCapture's Xsens names (L_UpArm, ...)
+        return SENSOR_SEGMENTS[name]
     try:
         return opensim_segment(name)
     except ValueError:

@@ -9,14 +9,8 @@ import sys
 import cv2
 import numpy as np
 import pytest
-
-from fgposer.camera_calibration import save_intrinsics
-from fgposer.errors import FgposerError
-from fgposer.io.calibration_toml import read_cameras, write_calibration_toml
-from fgposer.io.camera_rig import save_camera_rig
-from fgposer.sim.cameras import ring_cameras
-from tests.conftest import SHARED_DATA
-from tests.test_camera_calibration import (
+from conftest import SHARED_DATA
+from test_camera_calibration import (
     FLOOR_SQUARE_M,
     HEIGHT_PX,
     K_TRUE,
@@ -24,6 +18,12 @@ from tests.test_camera_calibration import (
     floor_truth,
     render_floor,
 )
+
+from fgposer.camera_calibration import save_intrinsics
+from fgposer.errors import FgposerError
+from fgposer.io.calibration_toml import read_cameras, write_calibration_toml
+from fgposer.io.camera_rig import save_camera_rig
+from fgposer.sim.cameras import ring_cameras
 
 POSE2SIM_CALIB = SHARED_DATA / "pose2sim" / "S00_Demo_Session" / "S00_Calibration" / \
     "Calib_qualisys.toml"

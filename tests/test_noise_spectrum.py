@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SHARED_DATA
 
 from fgposer.geometry import exp_so3, matrix_to_quat_wxyz
 from fgposer.sim.noise import ar1_unit_noise, lowpass_unit_noise
@@ -16,7 +17,6 @@ from fgposer.sim.noise_spectrum import (
     detector_white_px,
     orientation_white_deg,
 )
-from tests.conftest import SHARED_DATA
 
 ROOT = Path(__file__).resolve().parents[1]
 LAGS = (1, 2, 3, 5, 10)

@@ -97,17 +97,15 @@ def test_calibrate_floor_then_simulate_and_detect_with_it(tmp_path, dialect):
     assert done.returncode == 0, done.stderr
     assert "1 camera(s)" in done.stdout
 
-    models = SHARED_DATA.parent / "models"
-    if not (models / "movenet_lightning.onnx").is_file():
-        pytest.skip(f"no MoveNet model in {models} for the detect step")
     video = cv2.VideoWriter(str(tmp_path / "floor.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0,
                             (WIDTH_PX, HEIGHT_PX))
     frame = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image
     for _ in range(5):
         video.write(frame)
     video.release()
-    done = _fgposer("detect", "floor.mp4", "--calibration", "cam.toml", "--models-dir",
-                    str(models), "-o", "det", cwd=tmp_path)
+    # the default model: ../shared/models when there, else the one the package ships
+    done = _fgposer("detect", "floor.mp4", "--calibration", "cam.toml", "-o", "det",
+                    cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "uncalibrated" not in done.stderr
 

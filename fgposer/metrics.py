@@ -221,8 +221,9 @@ def contacts_from_truth(
     if len(sole) < 2:
         raise FgposerError("contacts_from_truth: expected at least 2 frames to measure speed")
     lowest, low = lowest_point(sole)
-    window = min(2 * int(round(CONTACT_SPEED_WINDOW_S * rate_hz / 2)) + 1, len(sole) - (
-        1 - len(sole) % 2))
+    # an odd number of frames, at most the take's
+    window = min(2 * int(round(CONTACT_SPEED_WINDOW_S * rate_hz / 2)) + 1,
+                 len(sole) if len(sole) % 2 else len(sole) - 1)
     if window >= 5:
         velocity = savgol_filter(sole, window, 2, deriv=1, axis=0)
     else:

@@ -582,6 +582,7 @@ def write_bvh(path: str | Path, skeleton, T_world_pelvis: np.ndarray, q: np.ndar
                 for j in range(skeleton.n_joints)}
 
     lines = ["HIERARCHY"]
+    order_dfs: list[int] = []  # the joints in the order their channels appear
 
     def vec(v: np.ndarray) -> str:
         return " ".join(f"{x:.6f}" for x in (M.T @ v) * scale)
@@ -589,6 +590,7 @@ def write_bvh(path: str | Path, skeleton, T_world_pelvis: np.ndarray, q: np.ndar
     def emit(j: int, depth: int) -> None:
         pad = "  " * depth
         name = skeleton.joint_names[j]
+        order_dfs.append(j)
         lines.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {name}")
         lines.append(f"{pad}{{")
         lines.append(f"{pad}  OFFSET {vec(skeleton.offsets[j] if j else np.zeros(3))}")
@@ -604,14 +606,6 @@ def write_bvh(path: str | Path, skeleton, T_world_pelvis: np.ndarray, q: np.ndar
         lines.append(f"{pad}}}")
 
     emit(0, 0)
-    order_dfs: list[int] = []
-
-    def walk(j: int) -> None:
-        order_dfs.append(j)
-        for c in children[j]:
-            walk(c)
-
-    walk(0)
     values = np.concatenate([root, angles[:, order_dfs].reshape(len(T), -1)], axis=1)
     lines += ["MOTION", f"Frames: {len(T)}", f"Frame Time: {1.0 / rate_hz:.8f}"]
     lines += [" ".join(f"{x:.6f}" for x in row) for row in values]

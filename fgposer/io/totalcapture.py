@@ -67,10 +67,6 @@ EVAL_JOINTS: dict[str, str] = {
     "LeftHand": "l_wrist", "RightArm": "r_shoulder", "RightForeArm": "r_elbow",
     "RightHand": "r_wrist",
 }
-# the benchmark's split (the Toolbox's config, as the IMU + video papers use it)
-TEST_SEQUENCES = ("walking2", "acting3", "freestyle3")
-TRAIN_SUBJECTS = ("S1", "S2", "S3")
-SUBJECTS = ("S1", "S2", "S3", "S4", "S5")
 
 
 class TotalCaptureError(ImuFileError):

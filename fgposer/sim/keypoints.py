@@ -333,14 +333,16 @@ def camera_frames(motion: Motion, rate_hz: float) -> np.ndarray:
     return np.arange(0, motion.n_frames, k)
 
 
-def _pixel_noise(correlated: np.ndarray, white: np.ndarray, noise: KeypointNoise,
-                 rate_hz: float) -> np.ndarray:
+def _pixel_noise(correlated: np.ndarray, white: np.ndarray, noise: KeypointNoise
+                 ) -> np.ndarray:
     """Unit-variance pixel noise (F, K, 2) from two standard normal draws of that shape: an
-    AR(1) process over frames from ``correlated`` plus the white share from ``white``."""
+    AR(1) process over frames (at the camera's ``noise.rate_hz``) from ``correlated`` plus the
+    white share from ``white``."""
     if noise.noise_tau_s <= 0:
         return correlated
     share = noise.noise_white_share
-    return (np.sqrt(1.0 - share) * ar1_unit_noise(correlated, noise.noise_tau_s * rate_hz, 0)
+    tau_frames = noise.noise_tau_s * noise.rate_hz
+    return (np.sqrt(1.0 - share) * ar1_unit_noise(correlated, tau_frames, 0)
             + np.sqrt(share) * white)
 
 
@@ -399,8 +401,7 @@ def simulate_keypoints(
     kappa = 2.0 * np.asarray(spec.oks_sigma)
     sigma = noise.noise_scale * kappa[None, :] * size[:, None]
     sigma = np.where(occluded, noise.occluded_noise_factor * sigma, sigma)
-    uv = uv_true + sigma[..., None] * _pixel_noise(unit_noise, white_noise, noise,
-                                                   noise.rate_hz)
+    uv = uv_true + sigma[..., None] * _pixel_noise(unit_noise, white_noise, noise)
     visible_conf = noise.conf_visible_mean + noise.conf_visible_std * unit_conf
     conf = np.where(occluded,
                     noise.conf_occluded_mean + noise.conf_occluded_std * unit_conf, visible_conf)

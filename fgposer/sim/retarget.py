@@ -126,20 +126,20 @@ def _by_hierarchy(bvh: BvhMotion) -> dict[str, str]:
             out.append(min(children[out[-1]], key=lambda c: rest[c, 2]))
         return [k for k in out if not bvh.is_end_site[k]]
 
+    chains = {j: chain(j) for j in range(1, bvh.n_joints) if not bvh.is_end_site[j]}
     # a leg starts at a joint below which the chain drops by more than a third of the height
-    starts = [j for j in range(1, bvh.n_joints) if not bvh.is_end_site[j]
-              and rest[chain(j)[-1], 2] < rest[j, 2] - height / 3
+    starts = [j for j, c in chains.items() if rest[c[-1], 2] < rest[j, 2] - height / 3
               and rest[bvh.parents[j], 2] > rest[j, 2] - 0.02 * height]
     legs = []
     for j in sorted(starts, key=lambda j: bvh.parents[j]):
-        if any(j in chain(k) for k in legs) or any(k in chain(j) for k in legs):
+        if any(j in chains[k] for k in legs) or any(k in chains[j] for k in legs):
             continue
         legs.append(j)
     if len(legs) != 2:
         return {}
     out = {}
     for side, j in zip(("r", "l"), sorted(legs, key=lambda j: rest[j, 1]), strict=True):
-        joints = chain(j)
+        joints = chains[j]
         if len(joints) < 3:
             return {}
         for name, k in zip(("hip", "knee", "ankle", "toe"), joints, strict=False):
@@ -152,12 +152,16 @@ def _by_hierarchy(bvh: BvhMotion) -> dict[str, str]:
 REQUIRED_JOINTS = ("pelvis", "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle")
 
 
+def _joint_names(bvh: BvhMotion) -> list[str]:
+    """The BVH's joints, End Sites left out (what a mapping can name)."""
+    return [n for n, end in zip(bvh.joint_names, bvh.is_end_site, strict=True) if not end]
+
+
 def mapping_template(bvh: BvhMotion, mapping: dict[str, str]) -> str:
     """A ``[joints]`` mapping TOML for ``bvh``: every joint of ours, matched ones filled in,
     the others commented out, and the BVH's joint names listed to choose from."""
-    names = [n for n, end in zip(bvh.joint_names, bvh.is_end_site, strict=True) if not end]
     lines = [f"# joint mapping for {bvh.source}: our joint = \"the BVH joint\"",
-             "# the BVH's joints: " + ", ".join(names), "[joints]"]
+             "# the BVH's joints: " + ", ".join(_joint_names(bvh)), "[joints]"]
     for joint in JOINT_NAMES:
         if joint in mapping:
             lines.append(f'{joint} = "{mapping[joint]}"')
@@ -206,7 +210,6 @@ def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None,
                 used.add(name)
     missing = [j for j in REQUIRED_JOINTS if j not in mapping]
     if missing:
-        names = [n for n, end in zip(bvh.joint_names, bvh.is_end_site, strict=True) if not end]
         where = ""
         if template is not None:
             from fgposer.io.atomic import write_text_atomic
@@ -214,7 +217,7 @@ def joint_mapping(bvh: BvhMotion, overrides: dict[str, str] | None = None,
             write_text_atomic(template, mapping_template(bvh, mapping))
             where = f"; wrote a mapping template to fill in: {template} (pass it with --mapping)"
         raise FgposerError(f"{bvh.source}: found no BVH joint for {', '.join(missing)} among "
-                           f"its joints {', '.join(names)}{where}")
+                           f"its joints {', '.join(_joint_names(bvh))}{where}")
     return mapping
 
 

@@ -757,6 +757,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.scheduler_timeout <= 0:
         raise FgposerError(f"--scheduler-timeout {args.scheduler_timeout}: expected seconds > 0")
+    if args.totalcapture:
+        return _bench_totalcapture(args)
     out = Path(args.output)
     layout = load_sensor_layout(args.sensors)  # a bad name or file fails here, before any run
     unit_m = parse_unit(args.unit)
@@ -802,6 +804,26 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(text)
     print(f"wrote {out}/tables.md, {out}/results.json" + (f" and {out}/figures/"
                                                           if args.figures else ""))
+    return 0
+
+
+def _bench_totalcapture(args: argparse.Namespace) -> int:
+    from fgposer.bench_totalcapture import DEFAULT_METHODS, bench_totalcapture
+    from fgposer.estimator.methods import load_method
+
+    methods = tuple(m.strip() for m in (args.methods or ",".join(DEFAULT_METHODS)).split(","))
+    if not all(methods):
+        raise FgposerError(f"--methods {args.methods!r}: expected method names separated by "
+                           f"commas, e.g. {','.join(DEFAULT_METHODS)}")
+    for m in methods:  # a bad name or --config fails here, before any scene is read
+        load_method(m, config=args.config)
+    text, _ = bench_totalcapture(
+        args.totalcapture, args.output, scenes=args.scenes, camera=args.camera,
+        calibration=args.calibration, align=args.align, keypoints_dir=args.keypoints,
+        methods=methods, config=args.config, progress=_progress("detect", "frame"),
+        say=lambda line: print(line, file=sys.stderr))
+    print(text)
+    print(f"wrote {args.output}/tables.md, {args.output}/results.json")
     return 0
 
 
@@ -1146,6 +1168,27 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--unit", metavar="UNIT",
                        help="the BVH clips' length unit: m, cm, mm, inch, cmu or metres per "
                             "unit (default: told from each figure's height)")
+    tc = bench.add_argument_group(
+        "TotalCapture", "the paper's Table 1 on the real dataset (under licence; see "
+        "docs/real-data.md): --totalcapture DIR runs it instead of the simulated suite")
+    tc.add_argument("--totalcapture", metavar="DIR",
+                    help="the dataset's root, with S1/ ... S5/ and calibration.cal")
+    tc.add_argument("--scenes", default="paper", choices=("paper", "standard"),
+                    help="the paper's 15 scenes (its section 4.1; default) or the protocol's "
+                         "walking2/acting3/freestyle3 of S1-S5")
+    tc.add_argument("--camera", default="cam1", metavar="CAM",
+                    help="the one camera used (default cam1)")
+    tc.add_argument("--calibration", default="dataset", choices=("dataset", "hold"),
+                    help="the dataset's IMU calibration (default), or ours from a still hold "
+                         "at the start of each take")
+    tc.add_argument("--align", default="start", choices=("start", "end"),
+                    help="streams of different lengths start together (default; the "
+                         "Toolbox) or end together (PNP)")
+    tc.add_argument("--keypoints", metavar="DIR",
+                    help="OpenPose JSON per scene, DIR/S1/walking2/cam1/*.json (default: "
+                         "our detector on the scene's video, cached in OUT/cache)")
+    tc.add_argument("--methods", metavar="A,B",
+                    help="methods to run (default imu-only,full-w1,full,fixed-lag)")
     bench.add_argument("-o", "--output", default="bench-out", metavar="OUT")
     bench.set_defaults(func=_cmd_bench)
 

@@ -7,12 +7,18 @@ import sys
 
 import numpy as np
 import pytest
+from totalcapture_files import (
+    TC_NAMES,
+    write_calibration_cal,
+    write_quaternion_table,
+    write_sensors,
+    write_vicon,
+)
 
-from fgposer.geometry import exp_so3, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from fgposer.geometry import exp_so3, quat_wxyz_to_matrix
 from fgposer.imu import load_sensor_layout
 from fgposer.io.bvh import M_OURS_BVH
 from fgposer.io.totalcapture import (
-    SENSOR_SEGMENTS,
     VICON_JOINTS,
     TotalCaptureError,
     find_sequence,
@@ -26,13 +32,6 @@ from fgposer.sim.noise import load_noise_profile
 from fgposer.sim.simulate import simulate
 from fgposer.sim.walk import WalkParams, make_walk
 
-_OURS_TO_TC = {v: k for k, v in SENSOR_SEGMENTS.items()}
-
-
-def _xyzw(R):
-    q = matrix_to_quat_wxyz(R)
-    return np.r_[q[1:], q[0]]
-
 
 @pytest.fixture(scope="module")
 def take(tmp_path_factory):
@@ -44,51 +43,22 @@ def take(tmp_path_factory):
     layout = load_sensor_layout("totalcapture13")
     sim = simulate(walk, layout, cameras_for_motion(walk, 2), load_noise_profile("realistic"), 4)
     imus = sim.recording.imus
-    names = [_OURS_TO_TC[s.segment] if s.segment in _OURS_TO_TC else
-             _OURS_TO_TC[{"l_shoulder": "l_upper_arm", "r_shoulder": "r_upper_arm",
-                          "l_elbow": "l_forearm", "r_elbow": "r_forearm", "l_hip": "l_thigh",
-                          "r_hip": "r_thigh", "l_knee": "l_shank", "r_knee": "r_shank",
-                          "l_ankle": "l_foot", "r_ankle": "r_foot"}[s.segment]]
-             for s in imus.values()]
+    names = [TC_NAMES[sensor] for sensor in imus]
     streams = list(imus.values())
     F = min(len(s.t_s) for s in streams)
-    lines = [f"{len(streams)}\t{F}"]
-    for f in range(F):
-        lines.append(str(f + 1))
-        for name, s in zip(names, streams, strict=True):
-            values = [*s.quat_wxyz[f], *s.acc_m_s2[f], 0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
-            lines.append(name + "\t" + "\t".join(f"{v:.9f}" for v in values))
-    (folder / "Walking2_Xsens_AuxFields.sensors").write_text("\n".join(lines) + "\n")
-
+    write_sensors(folder / "Walking2_Xsens_AuxFields.sensors", names,
+                  np.stack([s.quat_wxyz[:F] for s in streams]),
+                  np.stack([s.acc_m_s2[:F] for s in streams]))
     rng = np.random.default_rng(0)
     R_ref = {n: exp_so3(rng.normal(0, 1, 3)) for n in names}
     R_bone = {n: exp_so3(rng.normal(0, 1, 3)) for n in names}
-    for kind, table in (("ref", R_ref), ("bone", R_bone)):
-        text = [str(len(names))] + [f"{n}\t" + " ".join(f"{v:.12f}" for v in _xyzw(table[n]))
-                                    for n in names]
-        (folder / f"s1_walking2_calib_imu_{kind}.txt").write_text("\n".join(text) + "\n")
-
+    write_quaternion_table(folder / "s1_walking2_calib_imu_ref.txt", R_ref)
+    write_quaternion_table(folder / "s1_walking2_calib_imu_bone.txt", R_bone)
     cams = list(sim.recording.cameras.values())
-    cal = [f"{len(cams)} 1"]
-    for c in cams:
-        R_vicon = c.R_cam_world @ M_OURS_BVH  # p_cam = R_vicon p_vicon + t
-        cal += [f"0 {c.height_px - 1} 0 {c.width_px - 1}",
-                f"{c.K[0, 0]} {c.K[1, 1]} {c.K[0, 2]} {c.K[1, 2]}", f"{c.dist[0]}",
-                *(" ".join(f"{v:.15f}" for v in row) for row in R_vicon),
-                " ".join(f"{v:.15f}" for v in c.t_cam_world)]
-    (root / "calibration.cal").write_text("\n".join(cal) + "\n")
-
+    write_calibration_cal(root / "calibration.cal", cams)
     p = rng.normal(0, 1.0, (5, len(VICON_JOINTS), 3))  # metres, our world
     R = exp_so3(rng.normal(0, 1, (5, len(VICON_JOINTS), 3)))
-    pos = ["\t".join(VICON_JOINTS)]
-    ori = ["\t".join(VICON_JOINTS)]
-    for f in range(5):
-        pos.append("".join(" ".join(f"{v:.10f}" for v in (M_OURS_BVH.T @ p[f, j]) / 0.0254)
-                           + "\t" for j in range(len(VICON_JOINTS))))
-        ori.append("".join(" ".join(f"{v:.12f}" for v in _xyzw(M_OURS_BVH.T @ R[f, j]))
-                           + "\t" for j in range(len(VICON_JOINTS))))
-    (folder / "gt_skel_gbl_pos.txt").write_text("\n".join(pos) + "\n")
-    (folder / "gt_skel_gbl_ori.txt").write_text("\n".join(ori) + "\n")
+    write_vicon(folder, VICON_JOINTS, p, M_OURS_BVH.T @ R)
     (folder / "TC_S1_walking2_cam1.mp4").write_bytes(b"")
     return {"root": root, "folder": folder, "names": names, "streams": streams, "F": F,
             "R_ref": R_ref, "R_bone": R_bone, "cams": cams, "p": p, "R": R}

@@ -196,3 +196,27 @@ def test_bench_command_line_errors(dataset, tmp_path):
         bench_totalcapture(dataset["root"], tmp_path / "o", keypoints_dir=tmp_path,
                            camera=dataset["camera"], say=lambda s: None)
     assert not (tmp_path / "o" / "tables.md").exists()
+
+
+def test_keypoints_from_the_scene_video_are_detected_once_and_cached(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from fgposer.bench_totalcapture import Scene, scene_keypoints
+    from fgposer.io.totalcapture import find_sequence
+
+    folder = tmp_path / "S1" / "walking2"
+    folder.mkdir(parents=True)
+    (folder / "S1_walking2_Xsens.sensors").write_text("1\t1\n1\nHead\t1 0 0 0 0 0 9.8\n")
+    clip = Path(__file__).parent / "data" / "walk_sports2d_12frames.mp4"
+    shutil.copy(clip, folder / "TC_S1_walking2_cam1.mp4")
+    scene = Scene("S1", "walking2", find_sequence(folder))
+    track, source = scene_keypoints(scene, "cam1", None, tmp_path / "cache")
+    assert source.startswith("movenet-lightning on") and len(track.t_s) == 12
+    np.testing.assert_allclose(track.t_s, np.arange(12) / 60.0)  # frame numbers at 60 fps
+    again, source = scene_keypoints(scene, "cam1", None, tmp_path / "cache")
+    assert source.startswith("cached detections")
+    np.testing.assert_array_equal(again.uv_px, track.uv_px)
+    assert again.names == track.names and again.layout == track.layout
+    with pytest.raises(TotalCaptureBenchError, match="no video TC_S1_walking2_cam2.mp4"):
+        scene_keypoints(scene, "cam2", None, tmp_path / "cache")

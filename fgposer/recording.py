@@ -36,6 +36,7 @@ from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_quat_wxyz, check_rotation_matrix, check_shape
 from fgposer.io.atomic import staged_directory
+from fgposer.io.npz import save_npz
 
 FORMAT_VERSION = 1
 MANIFEST_NAME = "recording.toml"
@@ -466,7 +467,7 @@ def _write_recording(rec: Recording, root: Path) -> None:
 
     def write(rel: str, **arrays: np.ndarray) -> str:
         (root / rel).parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(root / rel, **arrays)
+        save_npz(root / rel, arrays)
         return rel
 
     for sensor, imu in rec.imus.items():
@@ -699,10 +700,16 @@ def _read_keypoints(root: Path, cam_name: str, data: Any,
             f"(cameras: {', '.join(cameras) or 'none'})",
         )
     layout = table.get("layout", str, "a keypoint layout name such as 'coco17'")
+    if layout not in LAYOUTS:
+        table.fail("layout", f"unknown keypoint layout {layout!r}; expected one of "
+                             f"{', '.join(sorted(LAYOUTS))}")
     try:
         names = _names(table.get("names", list, "a list of keypoint names"), "names")
     except ValueError as exc:
         raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
+    if names != LAYOUTS[layout].names:  # checked here, so that the message names the manifest
+        table.fail("names", f"expected the {layout} keypoint names in order "
+                            f"{list(LAYOUTS[layout].names)}, got {list(names)}")
     rel, arrays = _read_npz(root, table, ("t_s", "uv_px", "conf"))
     table.finish()
     uv = arrays["uv_px"]

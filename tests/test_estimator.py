@@ -79,6 +79,20 @@ def test_lbfgs_and_batch_reference_solvers(sim, walk, calibration):
         assert metrics(est, rec)["online"]["global_mpjpe_cm"] < reference + 5.0
 
 
+def test_a_rerun_writes_the_same_poses_npz_byte_for_byte(sim, walk, calibration, tmp_path):
+    short = simulate(walk.frames(0, 240), load_sensor_layout("totalcapture13"),
+                     cameras_for_motion(walk, 1), load_noise_profile("realistic"), seed=2)
+    files = []
+    for k in range(2):
+        est = Estimator(short.recording, load_method("fixed-lag"), walk.skeleton,
+                        calibration).run()
+        write_estimate(est, short.recording, tmp_path / str(k))
+        files.append((tmp_path / str(k) / "poses.npz").read_bytes())
+    assert files[0] == files[1]
+    with np.load(tmp_path / "0" / "poses.npz") as npz:  # numpy reads it as any npz
+        assert npz["T_world_pelvis_online"].shape == (240, 4, 4)
+
+
 def test_outputs_have_the_promised_shape(sim, walk, calibration, tmp_path):
     est = run(sim, walk, calibration, "fixed-lag")
     doc = write_estimate(est, sim.recording, tmp_path)
@@ -87,7 +101,11 @@ def test_outputs_have_the_promised_shape(sim, walk, calibration, tmp_path):
     assert set(on_disk) == {"method", "frames", "online", "smoothed", "contact", "speed"}
     assert set(on_disk["online"]) == set(METRIC_KEYS)
     assert set(on_disk["contact"]) >= {"precision", "recall", "l", "r", "paper"}
-    assert set(on_disk["speed"]) == {"ms_per_frame_median", "ms_per_frame_p95"}
+    assert set(on_disk["speed"]) == {"ms_per_frame_median", "ms_per_frame_p95",
+                                     "solve_ms_median", "counts"}
+    # the frame's whole wall time includes the solve's
+    assert on_disk["speed"]["ms_per_frame_median"] >= on_disk["speed"]["solve_ms_median"]
+    assert on_disk["speed"]["counts"].startswith("the whole frame")
     with np.load(tmp_path / "poses.npz") as npz:
         assert npz["T_world_pelvis_online"].shape == (len(walk.t_s), 4, 4)
         assert npz["joint_positions_world_smoothed"].shape == (len(walk.t_s), 22, 3)

@@ -14,6 +14,7 @@ from fgposer.body import forward_kinematics
 from fgposer.estimator.problem import FLAG_NAMES
 from fgposer.estimator.run import Estimate
 from fgposer.geometry import matrix_to_quat_wxyz
+from fgposer.io.npz import save_npz
 from fgposer.metrics import evaluate
 from fgposer.recording import Recording
 from fgposer.timing import sample_rate_hz
@@ -70,8 +71,13 @@ def metrics(est: Estimate, rec: Recording) -> dict:
             out[label] = {k: float(getattr(m, k)) for k in METRIC_KEYS}
         if "feet_down" in est.diagnostics:
             out["contact"] = _contact(est, rec, idx, rate)
-    out["speed"] = {"ms_per_frame_median": float(np.median(est.solve_ms)),
-                    "ms_per_frame_p95": float(np.percentile(est.solve_ms, 95))}
+    # the frame's whole wall time where it was measured (Estimator.run), else the solve's
+    frame_ms = est.solve_ms if est.frame_ms is None else est.frame_ms
+    out["speed"] = {"ms_per_frame_median": float(np.median(frame_ms)),
+                    "ms_per_frame_p95": float(np.percentile(frame_ms, 95)),
+                    "solve_ms_median": float(np.median(est.solve_ms)),
+                    "counts": "the whole frame: build, solve, costs, bookkeeping"
+                    if est.frame_ms is not None else "build and solve"}
     return out
 
 
@@ -92,7 +98,9 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
     term costs), calibration.json and, with ground truth, metrics.json. Returns the metrics."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    arrays = {"t_s": est.t_s, "flags": est.flags, "solve_ms": est.solve_ms,
+    # no timings here (they are in frames.csv and metrics.json): the same inputs and method
+    # give the same poses.npz, byte for byte
+    arrays = {"t_s": est.t_s, "flags": est.flags,
               "dof_names": np.array(est.skeleton.dof_names),
               "joint_names": np.array(est.skeleton.joint_names),
               # the body model's dimensions, for exports (fgposer.export.load_run)
@@ -112,7 +120,7 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
             writer.writerows(np.round(rows, 6).tolist())
     for term, cost in est.costs.items():
         arrays[f"cost_{term}"] = cost
-    np.savez_compressed(out / "poses.npz", **arrays)
+    save_npz(out / "poses.npz", arrays)
     with (out / "frames.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
         terms = list(est.costs)

@@ -4,6 +4,7 @@ degradation flags and a divergence guard; ``Estimator.run`` is the loop over a w
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -34,6 +35,9 @@ MAX_COST_RATIO = 1e3
 # (costs ~1e-4 on real Xsens data), and the first steps after it must not look like a
 # divergence; a frame's cost is about half its residual count when the noise models are right
 MIN_COST_SCALE = 1.0
+# the running median is over this many recent good frames (10 s at 60 Hz): O(1) per frame
+# however long the take, and it follows a take whose costs change from one activity to the next
+COST_HISTORY_FRAMES = 600
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,7 +75,10 @@ class Estimate:
         flags: (F,) int bit field of ``fgposer.estimator.flags.Flag``: NO_KEYPOINTS,
             SENSOR_MISSING, NO_CONTACT, RESTARTED, REACQUIRED.
         costs: term -> (F,) cost of that term at the online estimate.
-        solve_ms: (F,) wall time to build and solve each frame.
+        solve_ms: (F,) wall time to build and solve each frame's graph, ms.
+        frame_ms: (F,) wall time of each frame, ms, everything included (the solve, the term
+            costs, the divergence check, the bookkeeping, storing the result); None where
+            not measured.
         calibration: the calibration used.
         diagnostics: per frame, what the timeline shows: "biweight/<camera>" (F, K),
             "contact_confidence" and "lower_foot" (F, 2) for the left and right foot.
@@ -91,6 +98,7 @@ class Estimate:
     skeleton: Skeleton = field(repr=False, default=None)
     diagnostics: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     measurements: Measurements | None = field(repr=False, default=None)
+    frame_ms: np.ndarray | None = field(repr=False, default=None)
 
 
 def _jumped(T_a: np.ndarray, T_b: np.ndarray, frames: int = 1) -> bool:
@@ -157,7 +165,8 @@ class Estimator:
         self.history: Poses = [(-1, T0, self._q0)]  # online estimates since the last restart
         self.prev: Previous = previous_from_pose(forward_kinematics(skel, T0, self._q0),
                                                  self.cameras, self.meas.layout, self._q0)
-        self.cost_history: list[float] = []
+        # the recent frames' total costs (bounded: the check is O(1) in the take's length)
+        self.cost_history: deque[float] = deque(maxlen=COST_HISTORY_FRAMES)
         self.last_good, self.f_good = (T0, self._q0), -1
         self.solution: FrameSolution | None = None
 
@@ -228,7 +237,7 @@ class Estimator:
         q_sm = np.zeros((F, D)) if method.temporal else None
         flags = np.zeros(F, dtype=np.int64)
         costs = {t: np.zeros(F) for t in registry.names()}
-        solve_ms = np.zeros(F)
+        solve_ms, frame_ms = np.zeros(F), np.zeros(F)
         diagnostics: dict[str, np.ndarray] = {}
 
         def settle(poses: Poses) -> None:
@@ -237,6 +246,7 @@ class Estimator:
 
         self.reset()
         while not self.done:
+            start = time.perf_counter()
             r = self.step()
             T_on[r.f], q_on[r.f], flags[r.f], solve_ms[r.f] = r.T, r.q, r.flags, r.solve_ms
             for t, c in r.costs.items():
@@ -247,6 +257,7 @@ class Estimator:
                 diagnostics[key][r.f] = value
             if method.temporal:
                 settle(r.smoothed)
+            frame_ms[r.f] = 1e3 * (time.perf_counter() - start)
             if progress is not None:
                 progress(r.f + 1, F)
         if method.temporal:
@@ -255,4 +266,4 @@ class Estimator:
             missing = T_sm[:, 3, 3] == 0.0
             T_sm[missing], q_sm[missing] = T_on[missing], q_on[missing]
         return Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
-                        solve_ms, self.calibration, skel, diagnostics, meas)
+                        solve_ms, self.calibration, skel, diagnostics, meas, frame_ms)

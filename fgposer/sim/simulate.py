@@ -14,6 +14,7 @@ import numpy as np
 
 from fgposer.camera import Camera
 from fgposer.imu import SensorLayout
+from fgposer.io.npz import save_npz
 from fgposer.recording import GroundTruth, Recording, Subject, load_recording, save_recording
 from fgposer.sim.imu import ImuSimTruth, simulate_imus
 from fgposer.sim.keypoints import KeypointSimTruth, simulate_keypoints
@@ -81,8 +82,7 @@ def save_simulation(sim: Simulation, directory: str | Path, overwrite: bool = Fa
                       "outlier", "missed", "swapped", "no_detection", "swap_perm"):
             arrays[f"keypoints/{camera}/{field}"] = getattr(truth, field)
     return save_recording(sim.recording, directory, overwrite=overwrite,
-                          extras=lambda root: np.savez_compressed(root / SIM_TRUTH_FILE,
-                                                                  **arrays))
+                          extras=lambda root: save_npz(root / SIM_TRUTH_FILE, arrays))
 
 
 def load_sim_truth(directory: str | Path) -> dict[str, np.ndarray] | None:

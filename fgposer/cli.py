@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import platform
+import signal
 import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -287,6 +288,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = _flag_summary(est, args.output)
     if summary:
         print(summary)
+    stopped = _interrupted([est], args.output)
+    if stopped:
+        print(f"fgposer run: {stopped}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -323,6 +328,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if rec.truth is not None:
         print(_metrics_table(rows))
     print(f"timeline with {', '.join(names)} side by side: rerun {path}")
+    stopped = _interrupted(estimates, args.output)
+    if stopped:
+        done = ", ".join(e.method for e in estimates)
+        print(f"fgposer compare: {stopped}; methods written: {done}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -1232,13 +1242,15 @@ def main(argv: list[str] | None = None) -> int:
     from fgposer.errors import FgposerError
 
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args)
     except (FgposerError, *_PATH_ERRORS) as err:
         print(f"fgposer {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"fgposer {args.command}: interrupted; no output was written", file=sys.stderr)
+        print(f"fgposer {args.command}: interrupted; no output was written (an earlier "
+              f"output there is as it was)", file=sys.stderr)
         return 130
     except BrokenPipeError:  # stdout closed early (piped to head): not an error
         # what Python's docs advise: point stdout at devnull so the exit flush is quiet
@@ -1252,6 +1264,26 @@ def main(argv: list[str] | None = None) -> int:
               f"gave it; please report it with the command and the traceback above",
               file=sys.stderr)
         return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be, so that both stop a run the same clean way."""
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated()
+
+
+def _interrupted(estimates, output) -> str | None:
+    """The line that says a run was interrupted and what was kept, or None."""
+    cut = next((e for e in estimates if e.partial), None)
+    if cut is None:
+        return None
+    return (f"interrupted at frame {len(cut.t_s)} of {cut.frames_total} ({cut.t_s[-1]:.1f} s, "
+            f"method {cut.method}): wrote the frames done to {output}, marked partial "
+            f"(metrics.json \"partial\": true; frames.csv column partial)")
 
 
 if __name__ == "__main__":

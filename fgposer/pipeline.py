@@ -80,7 +80,8 @@ def estimate_methods(
 
     ``progress(method name)`` gives each run's progress callback; ``on_calibrated`` is told
     the calibration before the first run (to print it). Returns the estimates, in order, and
-    the calibration they share.
+    the calibration they share. An interrupt (Ctrl-C, SIGTERM) stops the method being run:
+    its estimate is the frames done (``Estimate.partial``) and the later methods are not run.
     """
     estimates = []
     for method in methods:
@@ -90,6 +91,8 @@ def estimate_methods(
             on_calibrated(estimator.calibration)
         calibration = estimator.calibration
         estimates.append(estimator.run(progress(method.name) if progress else None))
+        if estimates[-1].partial:
+            break
     return estimates, calibration
 
 

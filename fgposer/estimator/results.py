@@ -57,7 +57,11 @@ def _contact(est: Estimate, rec: Recording, idx: np.ndarray, rate_hz: float) -> 
 
 def metrics(est: Estimate, rec: Recording) -> dict:
     """The metrics.json document: accuracy online (and smoothed) and speed."""
-    out: dict = {"method": est.method, "frames": int(len(est.t_s))}
+    out: dict = {"method": est.method, "frames": int(len(est.t_s)),
+                 "partial": est.partial}
+    if est.partial:
+        out["frames_total"] = int(est.frames_total)
+        out["stopped_at_s"] = float(est.t_s[-1])
     if rec.truth is not None:
         idx = truth_frames(rec, est.t_s)
         T_true, q_true = rec.truth.T_world_pelvis[idx], rec.truth.joint_angles[idx]
@@ -81,16 +85,28 @@ def metrics(est: Estimate, rec: Recording) -> dict:
     return out
 
 
-def _pose_columns(est: Estimate, T: np.ndarray, q: np.ndarray):
+CHUNK_FRAMES = 4096  # frames per block written: the writers' memory does not grow with F
+
+
+def _write_poses_csv(path: Path, est: Estimate, T: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """poses_<label>.csv, written in blocks of frames; returns the joint positions (F, J, 3)
+    m, world frame (for poses.npz)."""
     skel = est.skeleton
-    pose = forward_kinematics(skel, T, q)
-    quat = matrix_to_quat_wxyz(T[:, :3, :3])
+    joints = np.empty((len(T), skel.n_joints, 3))
     header = (["t_s", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]
               + [f"{n}_rad" for n in skel.dof_names]
               + [f"{j}_{a}_m" for j in skel.joint_names for a in "xyz"])
-    rows = np.column_stack([est.t_s, T[:, :3, 3], quat, q,
-                            pose.p_world_joint.reshape(len(T), -1)])
-    return header, rows, pose.p_world_joint
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        for a in range(0, len(T), CHUNK_FRAMES):
+            b = min(a + CHUNK_FRAMES, len(T))
+            joints[a:b] = forward_kinematics(skel, T[a:b], q[a:b]).p_world_joint
+            rows = np.column_stack([est.t_s[a:b], T[a:b, :3, 3],
+                                    matrix_to_quat_wxyz(T[a:b, :3, :3]), q[a:b],
+                                    joints[a:b].reshape(b - a, -1)])
+            writer.writerows(np.round(rows, 6).tolist())
+    return joints
 
 
 def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
@@ -110,27 +126,25 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
                         ("smoothed", est.T_smoothed, est.q_smoothed)):
         if T is None:
             continue
-        header, rows, joints = _pose_columns(est, T, q)
         arrays[f"T_world_pelvis_{label}"] = T
         arrays[f"joint_angles_{label}"] = q
-        arrays[f"joint_positions_world_{label}"] = joints
-        with (out / f"poses_{label}.csv").open("w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(header)
-            writer.writerows(np.round(rows, 6).tolist())
+        arrays[f"joint_positions_world_{label}"] = _write_poses_csv(
+            out / f"poses_{label}.csv", est, T, q)
     for term, cost in est.costs.items():
         arrays[f"cost_{term}"] = cost
     save_npz(out / "poses.npz", arrays)
     with (out / "frames.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
         terms = list(est.costs)
+        # "partial": 1 on every row of an interrupted run (the take went on past these)
         writer.writerow(["frame", "t_s", "flags", *FLAG_NAMES.values(), "solve_ms",
-                         *(f"cost_{t}" for t in terms)])
+                         *(f"cost_{t}" for t in terms), "partial"])
+        partial = int(est.partial)
         for f in range(len(est.t_s)):
             bits = [int(bool(est.flags[f] & b)) for b in FLAG_NAMES]
             writer.writerow([f, f"{est.t_s[f]:.6f}", int(est.flags[f]), *bits,
                              f"{est.solve_ms[f]:.3f}",
-                             *(f"{est.costs[t][f]:.6g}" for t in terms)])
+                             *(f"{est.costs[t][f]:.6g}" for t in terms), partial])
     calib = est.calibration
     (out / "calibration.json").write_text(json.dumps({
         "clock_offset_ms": 1e3 * calib.clock_offset_s,

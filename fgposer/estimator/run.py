@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -99,6 +99,26 @@ class Estimate:
     diagnostics: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     measurements: Measurements | None = field(repr=False, default=None)
     frame_ms: np.ndarray | None = field(repr=False, default=None)
+    frames_total: int | None = None  # the take's frames; more than len(t_s) when partial
+
+    @property
+    def partial(self) -> bool:
+        """Whether the estimate stopped before the end of the take (interrupted)."""
+        return self.frames_total is not None and self.frames_total > len(self.t_s)
+
+    def first(self, n: int) -> Estimate:
+        """The estimate of the first ``n`` frames (an interrupted run's), views not copies;
+        ``frames_total`` keeps the take's length."""
+        def cut(a):
+            return None if a is None else a[:n]
+
+        return replace(self, t_s=self.t_s[:n], T_online=self.T_online[:n],
+                       q_online=self.q_online[:n], T_smoothed=cut(self.T_smoothed),
+                       q_smoothed=cut(self.q_smoothed), flags=self.flags[:n],
+                       costs={k: v[:n] for k, v in self.costs.items()},
+                       solve_ms=self.solve_ms[:n], frame_ms=cut(self.frame_ms),
+                       diagnostics={k: v[:n] for k, v in self.diagnostics.items()},
+                       frames_total=self.frames_total or len(self.t_s))
 
 
 def _jumped(T_a: np.ndarray, T_b: np.ndarray, frames: int = 1) -> bool:
@@ -245,25 +265,36 @@ class Estimator:
                 T_sm[g], q_sm[g] = T, q
 
         self.reset()
-        while not self.done:
-            start = time.perf_counter()
-            r = self.step()
-            T_on[r.f], q_on[r.f], flags[r.f], solve_ms[r.f] = r.T, r.q, r.flags, r.solve_ms
-            for t, c in r.costs.items():
-                costs[t][r.f] = c
-            for key, value in r.diagnostics.items():
-                if key not in diagnostics:
-                    diagnostics[key] = np.zeros((F,) + np.shape(value))
-                diagnostics[key][r.f] = value
-            if method.temporal:
-                settle(r.smoothed)
-            frame_ms[r.f] = 1e3 * (time.perf_counter() - start)
-            if progress is not None:
-                progress(r.f + 1, F)
+        done = 0  # frames whose results are all stored
+        try:
+            while not self.done:
+                start = time.perf_counter()
+                r = self.step()
+                T_on[r.f], q_on[r.f], flags[r.f], solve_ms[r.f] = r.T, r.q, r.flags, r.solve_ms
+                for t, c in r.costs.items():
+                    costs[t][r.f] = c
+                for key, value in r.diagnostics.items():
+                    if key not in diagnostics:
+                        diagnostics[key] = np.zeros((F,) + np.shape(value))
+                    diagnostics[key][r.f] = value
+                if method.temporal:
+                    settle(r.smoothed)
+                frame_ms[r.f] = 1e3 * (time.perf_counter() - start)
+                done = r.f + 1
+                if progress is not None:
+                    progress(done, F)
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM as the CLI raises it: keep the work
+            if done == 0:
+                raise
+        partial = done < F
         if method.temporal:
-            settle(self.finish())
-            # frames a restart left without a smoothed value keep the online one
+            if not partial:
+                settle(self.finish())
+            # frames a restart (or the interrupt) left without a smoothed value keep the
+            # online one
             missing = T_sm[:, 3, 3] == 0.0
             T_sm[missing], q_sm[missing] = T_on[missing], q_on[missing]
-        return Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
-                        solve_ms, self.calibration, skel, diagnostics, meas, frame_ms)
+        est = Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
+                       solve_ms, self.calibration, skel, diagnostics, meas, frame_ms,
+                       frames_total=F)
+        return est.first(done) if partial else est

@@ -245,8 +245,17 @@ def _print_calibration(calib) -> None:
         say(f"warning: {warning}")
 
 
+MAX_CLOCK_OFFSET_MS = 3.6e6  # an hour: anything more is a wrong clock, not an offset
+
+
 def _clock_offset_s(args: argparse.Namespace) -> float | None:
-    return None if args.clock_offset_ms is None else args.clock_offset_ms / 1e3
+    ms = args.clock_offset_ms
+    if ms is None:
+        return None
+    if not (np.isfinite(ms) and abs(ms) <= MAX_CLOCK_OFFSET_MS):
+        raise FgposerError(f"--clock-offset-ms {ms!r}: expected the IMU clock minus the camera "
+                           f"clock in ms, a finite number within +-{MAX_CLOCK_OFFSET_MS:.0f}")
+    return ms / 1e3
 
 
 def _flag_summary(est, output: str) -> str | None:

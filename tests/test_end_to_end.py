@@ -35,7 +35,8 @@ def test_video_and_imus_to_poses(tmp_path):
     except FileNotFoundError as err:
         pytest.skip(f"ONNX models not found: {err}")
     camera = next(iter(read_calibration_toml(CALIB).values()))
-    track = detect_video(TRIAL / "videos/cam01.mp4", MoveNet("lightning"), max_frames=60)
+    # 2 s of video: the camera must see the whole calibration hold (0.2-1.8 s)
+    track = detect_video(TRIAL / "videos/cam01.mp4", MoveNet("lightning"), max_frames=120)
     assert (track.conf > 0.3).mean() > 0.8
     walk = make_walk(WalkParams(duration_s=6.0))
     imus = simulate(walk, load_sensor_layout("totalcapture13"), [],
@@ -46,8 +47,8 @@ def test_video_and_imus_to_poses(tmp_path):
     root = save_recording(rec, tmp_path / "rec")
     rec = load_recording(root)
     est = Estimator(rec, load_method("full"), clock_offset_s=0.0).run()
-    assert len(est.t_s) == 60
+    assert len(est.t_s) == 120
     assert np.isfinite(est.T_online).all() and np.isfinite(est.q_online).all()
     doc = write_estimate(est, rec, tmp_path / "out")
-    assert doc["frames"] == 60 and "online" not in doc  # no ground truth, no accuracy
+    assert doc["frames"] == 120 and "online" not in doc  # no ground truth, no accuracy
     assert (tmp_path / "out" / "poses_online.csv").is_file()

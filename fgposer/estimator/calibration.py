@@ -154,6 +154,19 @@ def _still(imu: ImuStream) -> np.ndarray:
     return still
 
 
+def _all_still(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """(t (N,) s IMU clock, still (N,) bool): the first stream's sample times, and whether
+    every IMU is still there (a grid time is still only if both neighbouring samples of every
+    stream are)."""
+    imus = list(rec.imus.values())
+    t = imus[0].t_s
+    still = np.ones(len(t), dtype=bool)
+    for imu in imus:
+        flag = _still(imu).astype(float)
+        still &= np.interp(t, imu.t_s, flag, left=0.0, right=0.0) > 1.0 - 1e-9
+    return t, still
+
+
 def detect_tpose_hold(
     rec: Recording, min_duration_s: float = 1.0, clock_offset_s: float = 0.0
 ) -> tuple[float, float]:
@@ -177,12 +190,7 @@ def detect_tpose_hold(
         raise FgposerError("the recording has no IMU streams, so there is no calibration hold "
                          "to find")
     imus = list(rec.imus.values())
-    t = imus[0].t_s  # the common grid: the first stream's samples
-    still = np.ones(len(t), dtype=bool)
-    for imu in imus:
-        flag = _still(imu).astype(float)
-        # a grid time is still only if both neighbouring samples of this stream are
-        still &= np.interp(t, imu.t_s, flag, left=0.0, right=0.0) > 1.0 - 1e-9
+    t, still = _all_still(rec)
     edges = np.diff(np.concatenate([[0], still.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     for i0, i1 in zip(starts, ends, strict=True):
@@ -205,23 +213,124 @@ def _stream_start_s(rec: Recording, clock_offset_s: float) -> float:
     return float(max(starts))
 
 
+def _imu_span_s(rec: Recording, clock_offset_s: float) -> tuple[float, float]:
+    """When every IMU stream runs, camera clock: (latest start, earliest end)."""
+    return (max(float(imu.t_s[0]) for imu in rec.imus.values()) - clock_offset_s,
+            min(float(imu.t_s[-1]) for imu in rec.imus.values()) - clock_offset_s)
+
+
+def _late_camera(rec: Recording, clock_offset_s: float, hold_end_s: float) -> str | None:
+    """A sentence naming a camera that starts after the hold ends (camera clock), or None."""
+    imu_start, _ = _imu_span_s(rec, clock_offset_s)
+    for name, track in rec.keypoints.items():
+        if len(track.t_s) and track.t_s[0] >= hold_end_s and track.t_s[0] > imu_start + 0.5:
+            return (f"camera {name} starts {track.t_s[0] - imu_start:.1f} s after the IMUs "
+                    f"(at {track.t_s[0]:.2f} s on its clock, with the clock offset "
+                    f"{1e3 * clock_offset_s:.0f} ms), after the calibration hold ends at "
+                    f"{hold_end_s:.2f} s: the camera must see the hold; check the camera's "
+                    f"timestamps or --clock-offset-ms")
+    return None
+
+
 def tpose_hold(rec: Recording, min_duration_s: float = 1.0,
                clock_offset_s: float = 0.0) -> tuple[tuple[float, float], str]:
     """The hold to calibrate on, camera clock, and how it was found ("meta" or "detected").
 
     With ``meta["event_tpose_end_s"]`` (camera clock) the hold is [start + margin, end -
     margin], start being the first time all streams run; otherwise :func:`detect_tpose_hold`.
+    Either way the hold is then checked, not trusted (:func:`check_hold`): it must lie inside
+    the recording, every IMU must be still in it, and every camera must see it.
     """
+    if not np.isfinite(clock_offset_s):
+        raise FgposerError(f"clock offset {clock_offset_s!r} s: expected a finite number "
+                           f"(IMU clock minus camera clock)")
     end = rec.meta.get("event_tpose_end_s")
     if end is None:
-        return detect_tpose_hold(rec, min_duration_s, clock_offset_s), "detected"
+        window = detect_tpose_hold(rec, min_duration_s, clock_offset_s)
+        check_hold(rec, window, clock_offset_s, "detected")
+        return window, "detected"
+    end = float(end)
+    imu_start, imu_end = _imu_span_s(rec, clock_offset_s)
+    if not np.isfinite(end) or end > imu_end + TPOSE_MARGIN_S:
+        raise FgposerError(
+            f"meta['event_tpose_end_s'] = {end}: the calibration hold would end after the IMU "
+            f"recording does ({imu_end:.2f} s, camera clock; the take lasts "
+            f"{imu_end - imu_start:.2f} s); the take is too short or the value is wrong")
+    if end <= imu_start + TPOSE_MARGIN_S:
+        raise FgposerError(
+            f"meta['event_tpose_end_s'] = {end}: the calibration hold ends at {end:.2f} s, "
+            f"before the IMU recording starts ({imu_start:.2f} s, camera clock); the value "
+            f"or the clock offset ({1e3 * clock_offset_s:.0f} ms) is wrong")
     lo = _stream_start_s(rec, clock_offset_s) + TPOSE_MARGIN_S
-    hi = float(end) - TPOSE_MARGIN_S
+    hi = end - TPOSE_MARGIN_S
     if hi - lo < min_duration_s:
+        late = _late_camera(rec, clock_offset_s, end)
+        if late is not None:
+            raise FgposerError(late)
         raise FgposerError(
             f"meta['event_tpose_end_s'] = {end}: the calibration hold [{lo:.2f}, {hi:.2f}] s "
-            f"(trimmed by {TPOSE_MARGIN_S} s) is shorter than {min_duration_s} s")
+            f"(from when every stream runs, trimmed by {TPOSE_MARGIN_S} s) is shorter than "
+            f"{min_duration_s} s")
+    check_hold(rec, (lo, hi), clock_offset_s, "meta['event_tpose_end_s']")
     return (lo, hi), "meta"
+
+
+# a hold is still where every IMU is (``_still``) in at least this share of its samples: the
+# meta's word for where the hold is is not enough (walking mislabelled as a hold is still in
+# under a quarter of its samples)
+MIN_STILL_FRACTION = 0.8
+# a camera sees the hold when it has frames with the subject over this share of it
+MIN_CAMERA_COVER = 0.5
+
+
+def check_hold(rec: Recording, window_s: tuple[float, float], clock_offset_s: float,
+               source: str) -> dict:
+    """Check a calibration hold (camera clock) against the recording itself: it lies inside
+    every IMU stream, every IMU is still in it (``MIN_STILL_FRACTION``), and every camera has
+    the subject in it (``MIN_CAMERA_COVER``). FgposerError with one sentence saying what is
+    wrong; else {"hold_still_fraction": ..., "hold_camera_cover": {camera: share}}."""
+    lo, hi = window_s
+    where = f"the calibration hold {lo:.2f}-{hi:.2f} s ({source})"
+    imu_start, imu_end = _imu_span_s(rec, clock_offset_s)
+    if lo < imu_start - 1e-9 or hi > imu_end + 1e-9:
+        raise FgposerError(f"{where} is not inside the IMU recording ({imu_start:.2f}-"
+                           f"{imu_end:.2f} s, camera clock)")
+    t, still = _all_still(rec)
+    inside = (t >= lo + clock_offset_s) & (t <= hi + clock_offset_s)
+    fraction = float(still[inside].mean()) if inside.any() else 0.0
+    if fraction < MIN_STILL_FRACTION:
+        moving = []
+        for name, imu in rec.imus.items():
+            k = (imu.t_s >= lo + clock_offset_s) & (imu.t_s <= hi + clock_offset_s)
+            if k.any() and _still(imu)[k].mean() < MIN_STILL_FRACTION:
+                moving.append(name)
+        hint = (" (remove meta['event_tpose_end_s'] to let fgposer find the hold itself)"
+                if source.startswith("meta") else "")
+        raise FgposerError(
+            f"{where} is not a still hold: every IMU is still in only {100 * fraction:.0f}% "
+            f"of it (needed {100 * MIN_STILL_FRACTION:.0f}%); moving: "
+            f"{', '.join(moving) or 'several sensors in turn'}. The subject must stand still "
+            f"in the calibration pose{hint}")
+    cover = {}
+    for name, track in rec.keypoints.items():
+        k = (track.t_s >= lo) & (track.t_s <= hi)
+        seen = k & (track.conf > 0).any(axis=-1)
+        frames = max(1, int(round((hi - lo) * _track_rate(track))))
+        cover[name] = min(1.0, float(seen.sum()) / frames)
+        if cover[name] < MIN_CAMERA_COVER:
+            late = _late_camera(rec, clock_offset_s, hi)
+            if late is not None:
+                raise FgposerError(late)
+            span = (f"its frames cover {track.t_s[0]:.2f}-{track.t_s[-1]:.2f} s"
+                    if len(track.t_s) else "it has no frames")
+            raise FgposerError(
+                f"camera {name} sees the subject in only {100 * cover[name]:.0f}% of {where} "
+                f"({span}): the camera must see the hold, for the root pose and the sync")
+    return {"hold_still_fraction": fraction, "hold_camera_cover": cover}
+
+
+def _track_rate(track: KeypointTrack) -> float:
+    return 1.0 / sample_period(track.t_s, fallback=1.0 / 30.0)
 
 
 # --------------------------------------------------------------------------- mountings
@@ -516,6 +625,44 @@ def _hold_calibration(rec: Recording, skeleton: Skeleton, window_s: tuple[float,
 
 
 MAX_HOLD_MOTION_DEG = 3.0  # a sensor moving more than this (RMS) during the hold: a warning
+MAX_HOLD_MOTION_REFUSE_DEG = 10.0  # ... more than this: no calibration
+# the camera's fit of the hold pose (RMS reprojection error over the keypoints used), as a
+# share of the image height: a good hold fits to ~1% (10 px in 1080 rows, from the detector's
+# noise and the body model's proportions); above DOUBTFUL the root pose or the pose held is
+# in doubt, above REFUSE the camera calibration, the detections or the pose are wrong
+DOUBTFUL_REPROJECTION_SHARE = 0.025
+REFUSE_REPROJECTION_SHARE = 0.06
+
+
+def _hold_quality(rec: Recording, report: dict, camera: str | None) -> dict:
+    """The calibration's quality figure from the hold: how still each sensor was
+    (``hold_motion_deg``) and how well the camera's keypoints fit the pose held
+    (``reprojection_rms_px``). FgposerError when it is bad; ``verdict`` "good" or a sentence
+    saying what is doubtful."""
+    motion = {s: v["hold_motion_deg"] for s, v in report["sensors"].items()}
+    worst = max(motion, key=motion.get)
+    if motion[worst] > MAX_HOLD_MOTION_REFUSE_DEG:
+        raise FgposerError(
+            f"calibration refused: sensor {worst} turned {motion[worst]:.1f} deg RMS during "
+            f"the hold (at most {MAX_HOLD_MOTION_REFUSE_DEG:g} deg): the subject was not "
+            f"standing still")
+    out = {"hold_motion_deg_max": motion[worst], "reprojection_rms_px": None,
+           "reprojection_share": None, "verdict": "good"}
+    rms = report.get("reprojection_rms_px")
+    if camera is not None and rms is not None:
+        height = rec.cameras[camera].height_px
+        share = float(rms) / height
+        out.update(reprojection_rms_px=float(rms), reprojection_share=share)
+        if share > REFUSE_REPROJECTION_SHARE:
+            raise FgposerError(
+                f"calibration refused: camera {camera}'s keypoints fit the hold pose only to "
+                f"{rms:.0f} px RMS ({100 * share:.1f}% of the image height; a good hold fits "
+                f"to about 1%): the camera calibration, the detections or the pose held "
+                f"(--pose) is wrong")
+        if share > DOUBTFUL_REPROJECTION_SHARE:
+            out["verdict"] = (f"camera {camera}'s keypoints fit the hold pose to {rms:.0f} px "
+                              f"RMS ({100 * share:.1f}% of the image height, a good hold ~1%)")
+    return out
 
 
 def calibrate(
@@ -592,10 +739,16 @@ def calibrate(
     if camera is None:
         warnings.append("no camera keypoints: the world frame is the subject's hold frame (x "
                         "forward, root above the origin), not a camera's")
-    still = [s for s, v in report["sensors"].items() if v["hold_motion_deg"] > MAX_HOLD_MOTION_DEG]
-    if still:
-        warnings.append(f"the subject was not quite still in the hold: {', '.join(still)} "
+    quality = check_hold(rec, window, offset_s, "meta['event_tpose_end_s']"
+                         if source == "meta" else source)
+    quality.update(_hold_quality(rec, report, camera))
+    moved = [s for s, v in report["sensors"].items() if v["hold_motion_deg"] > MAX_HOLD_MOTION_DEG]
+    if moved:
+        warnings.append(f"the subject was not quite still in the hold: {', '.join(moved)} "
                         f"turned more than {MAX_HOLD_MOTION_DEG:g} deg (RMS)")
+    if quality["verdict"] != "good":
+        warnings.append(f"doubtful calibration: {quality['verdict']}")
+    report["quality"] = quality
     warnings += sync.pop("warnings", [])
     report.update(sync)
     report.update(heading_report)

@@ -40,6 +40,8 @@ MIN_ABS_DIR_Z = float(np.sin(np.deg2rad(1.0)))
 # Undistortion (Newton's method on normalised coordinates): stopping tolerance and cap.
 UNDISTORT_TOL = 1e-14
 UNDISTORT_MAX_ITERATIONS = 50
+# Largest image side, px: OpenCV holds sizes in a C int.
+MAX_SIZE_PX = 2**31 - 1
 
 
 def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -63,8 +65,9 @@ def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral) or value <= 0:
-        raise FgposerError(f"{name}: expected a positive integer, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, Integral) or not 0 < value <= MAX_SIZE_PX:
+        raise FgposerError(f"{name}: expected a positive integer up to {MAX_SIZE_PX}, got "
+                           f"{value!r}")
     return int(value)
 
 
@@ -245,7 +248,7 @@ class Camera:
         def array(key: str, shape: tuple[int, ...]) -> np.ndarray:
             try:
                 value = np.array(d[key], dtype=float)
-            except (TypeError, ValueError) as err:
+            except (TypeError, ValueError, OverflowError) as err:
                 raise FgposerError(
                     f"{where}: camera key '{key}': expected numbers of shape "
                     f"{shape}, got {d[key]!r}"

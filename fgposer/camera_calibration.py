@@ -304,7 +304,7 @@ def load_intrinsics(path: str | Path) -> tuple[np.ndarray, np.ndarray, int, int]
             raise FgposerError(f"{path}: missing key '{key}'")
         try:
             value = np.array(doc[key], dtype=float)
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError, OverflowError) as err:
             raise FgposerError(f"{path}: key '{key}': expected numbers of shape {shape}") from err
         if value.shape != shape or not np.all(np.isfinite(value)):
             raise FgposerError(f"{path}: key '{key}': expected finite numbers of shape {shape}, "

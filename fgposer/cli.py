@@ -241,6 +241,14 @@ def _print_calibration(calib) -> None:
     for name, v in sensors.items():
         say(f"  {name:10s} {v['segment']:10s} {v['tilt_deg']:4.0f}° {v['hold_motion_deg']:5.1f}°"
             f"  {v['mounting']} ({v['off_axis_deg']:.0f}° off those axes)")
+    quality = r.get("quality")
+    if quality:
+        fit = ("" if quality.get("reprojection_rms_px") is None else
+               f", camera fit {quality['reprojection_rms_px']:.1f} px RMS "
+               f"({100 * quality['reprojection_share']:.1f}% of the image height)")
+        say(f"  quality: every IMU still in {100 * quality['hold_still_fraction']:.0f}% of the "
+            f"hold, the most moving sensor {quality['hold_motion_deg_max']:.1f}° RMS{fit}: "
+            f"{'good' if quality['verdict'] == 'good' else 'DOUBTFUL'}")
     for warning in r.get("warnings", []):
         say(f"warning: {warning}")
 

@@ -121,6 +121,8 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: expected UTF-8 text ({err})") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path}: invalid TOML: {err}") from None
+    except ValueError as err:  # tomllib's own, e.g. an integer of more than 4300 digits
+        raise ConfigError(f"{path}: invalid TOML: {err}") from None
     except OSError as err:
         raise ConfigError(f"{path}: cannot read ({err.strerror or err})") from None
 
@@ -156,6 +158,18 @@ def _show(value: Any) -> str:
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_finite(number: int | float) -> bool:
+    """True for a finite float or an int that a float holds (TOML integers have any size)."""
+    try:
+        return math.isfinite(number)
+    except OverflowError:
+        return False
+
+
+def _flattened(value: Any) -> list[Any]:
+    return [x for v in value for x in _flattened(v)] if isinstance(value, list) else [value]
 
 
 def _nested_numbers(value: Any, shape: Sequence[int | None]) -> bool:
@@ -254,7 +268,7 @@ class ConfigTable:
             ok = isinstance(value, kind)
         if not ok:
             self.fail(key, f"expected {expected}, got {_show(value)}")
-        if kind is float and not math.isfinite(value):
+        if kind is float and not _is_finite(value):
             self.fail(key, f"expected a finite number, got {_show(value)}")
         if choices is not None and value not in choices:
             self.fail(key, f"expected {expected}, got {_show(value)}")
@@ -272,10 +286,9 @@ class ConfigTable:
             return value
         if not _nested_numbers(value, shape):
             self.fail(key, f"expected {expected}, got {_show(value)}")
-        array = np.array(value, dtype=float)
-        if not np.all(np.isfinite(array)):
+        if not all(_is_finite(v) for v in _flattened(value)):
             self.fail(key, f"expected finite numbers, got {_show(value)}")
-        return array
+        return np.array(value, dtype=float)
 
     def table(self, key: str, default: Any = MISSING) -> ConfigTable | Any:
         """The subtable ``[key]`` as a ConfigTable; if absent, ``default`` (a dict default is

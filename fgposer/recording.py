@@ -114,10 +114,13 @@ def _text(value: Any, name: str) -> str:
 def _real(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise FgposerError(f"field {name!r}: expected a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:  # a TOML integer beyond floats
+        number = math.inf
+    if not math.isfinite(number):
         raise FgposerError(f"field {name!r}: expected a finite number, got {value!r}")
-    return value
+    return number
 
 
 def _check_meta(meta: Any) -> dict[str, MetaValue]:
@@ -616,7 +619,7 @@ def _read_manifest(directory: str | os.PathLike) -> tuple[Path, Any]:
         doc = tomllib.loads(manifest.read_text(encoding="utf-8"))
     except UnicodeDecodeError as exc:
         raise RecordingError(f"{MANIFEST_NAME}: expected UTF-8 text ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise RecordingError(f"{MANIFEST_NAME}: invalid TOML: {exc}") from None
     return root, doc
 
@@ -707,9 +710,6 @@ def _read_keypoints(root: Path, cam_name: str, data: Any,
         names = _names(table.get("names", list, "a list of keypoint names"), "names")
     except ValueError as exc:
         raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
-    if names != LAYOUTS[layout].names:  # checked here, so that the message names the manifest
-        table.fail("names", f"expected the {layout} keypoint names in order "
-                            f"{list(LAYOUTS[layout].names)}, got {list(names)}")
     rel, arrays = _read_npz(root, table, ("t_s", "uv_px", "conf"))
     table.finish()
     uv = arrays["uv_px"]
@@ -718,6 +718,9 @@ def _read_keypoints(root: Path, cam_name: str, data: Any,
             "names",
             f"{len(names)} names, but {rel} has {uv.shape[1]} keypoint columns in uv_px",
         )
+    if names != LAYOUTS[layout].names:  # checked here, so that the message names the manifest
+        table.fail("names", f"expected the {layout} keypoint names in order "
+                            f"{list(LAYOUTS[layout].names)}, got {list(names)}")
     return _build(f"{rel}: ", KeypointTrack, layout=layout, names=names, **arrays)
 
 

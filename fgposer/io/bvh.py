@@ -24,6 +24,7 @@ conventions (docs/design.md §2):
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -259,12 +260,12 @@ class _Tokens:
         self.source = source
         self.last_line = len(lines)
 
-    def error(self, expected: str, line: int | None = None) -> ValueError:
+    def error(self, expected: str, line: int | None = None) -> FgposerError:
         if line is None:
             line = self.items[self.pos][1] if self.pos < len(self.items) else self.last_line
         got = (repr(self.items[self.pos][0]) if self.pos < len(self.items)
                else "the end of the hierarchy")
-        return ValueError(f"{self.source}:{line}: expected {expected}, got {got}")
+        return FgposerError(f"{self.source}:{line}: expected {expected}, got {got}")
 
     def peek(self) -> str | None:
         return self.items[self.pos][0] if self.pos < len(self.items) else None
@@ -331,10 +332,11 @@ def _parse_joint(tok: _Tokens, joints: list[_Joint], parent: int, end_site: bool
         elif word == "CHANNELS" and not end_site:
             tok.take("CHANNELS")
             count_tok, count_line = tok.take("a channel count")
-            if not count_tok.isdigit():
+            count = _whole_number(count_tok)
+            if count is None:
                 tok.pos -= 1
                 raise tok.error("a channel count (integer)")
-            for _ in range(int(count_tok)):
+            for _ in range(count):
                 name_tok, line = tok.take(f"{count_tok} channel names")
                 key = name_tok[0].upper() + name_tok[1:].lower()
                 if key not in _CHANNELS:
@@ -372,6 +374,12 @@ def _unique(names: list[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _whole_number(text: str) -> int | None:
+    """``text`` as an int if it is ASCII digits that an int64 holds, else None (str.isdigit
+    also takes '²', which int() refuses, and int() refuses more than 4300 digits)."""
+    return int(text) if re.fullmatch(r"[0-9]{1,18}", text) else None
+
+
 def _header_value(lines: list[str], index: int, label: str, source: str) -> str:
     if index >= len(lines) or not lines[index].strip().startswith(label):
         got = repr(lines[index].strip()) if index < len(lines) else "the end of the file"
@@ -383,16 +391,16 @@ def _parse_motion(lines: list[str], start: int, n_channels: int, source: str
                   ) -> tuple[np.ndarray, float]:
     """Parse "Frames:", "Frame Time:" and the frame lines; return values (F, C), frame time s."""
     frames_text = _header_value(lines, start, "Frames:", source)
-    if not frames_text.isdigit():
+    n_frames = _whole_number(frames_text)
+    if n_frames is None:
         raise FgposerError(f"{source}:{start + 1}: expected 'Frames: <integer>', got "
                          f"{lines[start].strip()!r}")
-    n_frames = int(frames_text)
     dt_text = _header_value(lines, start + 1, "Frame Time:", source)
     try:
         frame_time = float(dt_text)
     except ValueError:
         frame_time = math.nan
-    if not (frame_time > 0 and math.isfinite(frame_time)):
+    if not (0 < frame_time < math.inf and math.isfinite(1.0 / frame_time)):
         raise FgposerError(f"{source}:{start + 2}: expected 'Frame Time: <seconds> > 0', got "
                          f"{lines[start + 1].strip()!r}")
     first = start + 2

@@ -52,7 +52,7 @@ def _array(where: str, table: dict[str, Any], key: str, shapes: tuple[tuple[int,
         raise CalibrationError(f"{where}: missing key '{key}'")
     try:
         value = np.array(table[key], dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an integer beyond floats
         value = None
     if value is None or value.shape not in shapes or not np.all(np.isfinite(value)):
         expected = " or ".join(str(list(s)) for s in shapes)
@@ -105,7 +105,7 @@ def _load(path: Path) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{path}: cannot read ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise CalibrationError(f"{path}: invalid TOML: {exc}") from None
 
 

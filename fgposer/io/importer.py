@@ -182,7 +182,7 @@ def read_segment_mapping(path: str | os.PathLike) -> SegmentMapping:
         return SegmentMapping(path, segments, mappings.trial_prefix)
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, a 4300-digit integer
         raise ImportFilesError(f"{path}: not valid TOML ({exc}); expected [imu.<sensor>] tables "
                            f"with segment = \"...\", or an OpenSense .xml mapping") from None
     table = doc.get("imu")

@@ -75,6 +75,7 @@ QUAT_MAPS = ("sensor_to_world", "world_to_sensor")
 ACC_UNITS_M_S2 = {"m/s^2": 1.0, "g": STANDARD_GRAVITY_M_S2}
 ACC_FRAMES = ("sensor", "world")
 ACC_GRAVITY = ("included", "removed")
+MAX_WRAPS_AT = 2**53  # the largest counter modulus whose values a float holds exactly
 
 
 @dataclass(frozen=True)
@@ -205,9 +206,9 @@ def load_csv_columns(path: str | os.PathLike) -> CsvColumns:
     time_unit = _choice(time, "unit", where, TIME_UNITS_S)
     wraps_at = time.get("wraps_at")
     if wraps_at is not None and (isinstance(wraps_at, bool) or not isinstance(wraps_at, int)
-                                 or wraps_at <= 0):
-        raise ImuFileError(f"{where} wraps_at: expected a positive integer (the counter's "
-                           f"modulus in {time_unit}), got {wraps_at!r}")
+                                 or not 0 < wraps_at <= MAX_WRAPS_AT):
+        raise ImuFileError(f"{where} wraps_at: expected a positive integer up to 2**53 (the "
+                           f"counter's modulus in {time_unit}), got {wraps_at!r}")
 
     orientation = _table(doc, "orientation", path)
     where = f"{path}: [orientation]"

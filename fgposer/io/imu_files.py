@@ -88,6 +88,10 @@ class SensorSamples:
         where = f"{self.path}: sensor {self.sensor_id!r}"
         if t.ndim != 1 or n == 0:
             raise ImuFileError(f"{where}: expected at least one sample")
+        if not np.isfinite(t).all():  # e.g. a counter over a rate too small for a float
+            i = int(np.flatnonzero(~np.isfinite(t))[0])
+            raise ImuFileError(f"{where}: sample {i} is at t = {float(t[i])!r} s; expected finite "
+                               f"times (check the file's clock and rate)")
         check_increasing(t, where)
         quat = np.asarray(self.quat_wxyz, dtype=float)
         if quat.shape != (n, 4):

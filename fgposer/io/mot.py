@@ -36,6 +36,7 @@ wrist, clavicle, neck and head.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -192,7 +193,7 @@ def read_mot(path: str | os.PathLike) -> MotTable:
     if not np.isfinite(data).all():
         raise FgposerError(f"{path}: a value is not finite")
     n = keys.get("nRows")
-    if n is not None and n.strip().isdigit() and int(n) != len(rows):
+    if n is not None and re.fullmatch(r"[0-9]{1,18}", n.strip()) and int(n) != len(rows):
         raise FgposerError(f"{path}: nRows={n.strip()} but {len(rows)} rows")
     return MotTable(tuple(h.strip() for h in header[1:]), data[:, 0], data[:, 1:], in_degrees)
 

@@ -133,7 +133,7 @@ def _read_people(path: Path) -> list[np.ndarray]:
     doc) and people with no detected point are left out."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: bad UTF-8 or JSON, a 4300-digit integer
         raise OpenPoseError(f"{path}: cannot read as JSON ({exc})") from None
     people = doc.get("people") if isinstance(doc, dict) else None
     if not isinstance(people, list):
@@ -148,7 +148,7 @@ def _read_people(path: Path) -> list[np.ndarray]:
             )
         try:
             points = np.array(values, dtype=float).reshape(-1, 3)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: 1e400 as an integer
             raise OpenPoseError(
                 f"{path}: people[{i}]: expected numbers in 'pose_keypoints_2d'"
             ) from None
@@ -290,6 +290,12 @@ def read_openpose(
     conf = uvc[..., 2]
     uv_px = np.where((conf > 0)[..., None], uvc[..., :2], np.nan)
     t_s = np.array([frame_number(f) for f in files], dtype=float) / fps
+    same = np.flatnonzero(np.diff(t_s) <= 0)  # frame numbers beyond 2**53 round together
+    if same.size:
+        i = int(same[0]) + 1
+        raise OpenPoseError(f"{files[i]}: frame number {frame_number(files[i])} gives the time "
+                            f"of {files[i - 1].name} ({float(t_s[i])!r} s at {fps} Hz); "
+                            f"expected frame numbers below 2**53")
     return KeypointTrack(
         layout=ours, names=LAYOUTS[ours].names, t_s=t_s, uv_px=uv_px, conf=conf
     )
@@ -390,7 +396,7 @@ def _video_in_manifest(manifest: Path) -> Path | None:
     """The ``[meta] video`` of an ``fgposer detect`` recording, if that file exists."""
     try:
         doc = tomllib.loads(manifest.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: bad UTF-8 or TOML, a 4300-digit integer
         raise OpenPoseError(f"{manifest}: cannot read as TOML ({exc})") from None
     meta = doc.get("meta")
     video = meta.get("video") if isinstance(meta, dict) else None

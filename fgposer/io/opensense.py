@@ -87,7 +87,8 @@ def read_imu_mappings(path: str | os.PathLike) -> ImuMappings:
         root = ET.parse(path).getroot()
     except FileNotFoundError:
         raise ImuFileError(f"{path}: file not found") from None
-    except (ET.ParseError, OSError) as exc:
+    except (ET.ParseError, OSError, LookupError, ValueError) as exc:
+        # LookupError, ValueError: an encoding declared that Python or expat cannot read
         raise ImuFileError(f"{path}: not well-formed XML ({exc})") from None
     settings = root if root.tag in _SETTINGS else next(
         (child for child in root if child.tag in _SETTINGS), None)

@@ -32,6 +32,7 @@ the starts, PNP the ends), so nothing here trims them; see docs/real-data.md.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -222,6 +223,11 @@ def read_calibration_cal(path: str | os.PathLike) -> dict[str, Camera]:
             ("min_row max_row min_col max_col", "fx fy cx cy", "distortion", "a row of R",
              "a row of R", "a row of R", "t x y z"), strict=True)]
         min_row, max_row, min_col, max_col = rows[0]
+        width_px, height_px = max_col - min_col + 1, max_row - min_row + 1
+        if not all(math.isfinite(v) and v == round(v) for v in (width_px, height_px)):
+            raise TotalCaptureError(f"{path}:{block[0][0]}: expected whole pixel bounds "
+                                    f"'min_row max_row min_col max_col', got "
+                                    f"{block[0][1].strip()!r:.80}")
         fx, fy, cx, cy = rows[1]
         dist = np.zeros(5)
         dist[0] = rows[2][0] if len(rows[2]) else 0.0
@@ -229,8 +235,7 @@ def read_calibration_cal(path: str | os.PathLike) -> dict[str, Camera]:
         name = f"cam{c + 1}"
         try:
             cameras[name] = Camera(
-                name=name, width_px=int(max_col - min_col + 1),
-                height_px=int(max_row - min_row + 1),
+                name=name, width_px=int(width_px), height_px=int(height_px),
                 K=np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), dist=dist,
                 R_cam_world=R @ M_OURS_BVH.T, t_cam_world=np.asarray(rows[6]))
         except ValueError as exc:
@@ -250,15 +255,17 @@ class ViconTruth:
     R_world_joint: np.ndarray | None = None
 
 
-def _vicon_table(path: Path, width: int) -> tuple[tuple[str, ...], np.ndarray]:
+def _vicon_table(path: Path, width: int) -> tuple[tuple[str, ...], np.ndarray, list[int]]:
+    """(joint names, values (F, J, width), the line number of each frame)."""
     lines = _lines(path)
     if not lines:
         raise TotalCaptureError(f"{path}: empty; expected a header of joint names")
     names = tuple(n for n in re.split(r"[\t ]+", lines[0].strip()) if n)
-    rows = []
+    rows, line_numbers = [], []
     for k, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue
+        line_numbers.append(k)
         cells = [c for c in line.rstrip("\n").split("\t") if c.strip()]
         if len(cells) != len(names):
             raise TotalCaptureError(f"{path}:{k}: expected {len(names)} joints (tab-separated), "
@@ -266,24 +273,30 @@ def _vicon_table(path: Path, width: int) -> tuple[tuple[str, ...], np.ndarray]:
         rows.append([_numbers(path, k, c, width, f"{width} numbers per joint") for c in cells])
     if not rows:
         raise TotalCaptureError(f"{path}: no frames after the header")
-    return names, np.array(rows)
+    return names, np.array(rows), line_numbers
 
 
 def read_vicon(pos_path: str | os.PathLike, ori_path: str | os.PathLike | None = None
                ) -> ViconTruth:
     """Read ``gt_skel_gbl_pos.txt`` (inches -> m) and, optionally, ``gt_skel_gbl_ori.txt``
     (quaternions x y z w), both into our Z-up world (p = M p_vicon, R = M R_vicon)."""
-    names, pos = _vicon_table(Path(pos_path), 3)
+    names, pos, _ = _vicon_table(Path(pos_path), 3)
     p = INCH_M * pos @ M_OURS_BVH.T
     R = None
     if ori_path is not None:
-        names_o, ori = _vicon_table(Path(ori_path), 4)
+        names_o, ori, line_numbers = _vicon_table(Path(ori_path), 4)
         if names_o != names or len(ori) != len(pos):
             raise TotalCaptureError(f"{ori_path}: expected the joints and frame count of "
                                     f"{pos_path} ({len(names)} joints, {len(pos)} frames), got "
                                     f"{len(names_o)} and {len(ori)}")
         wxyz = np.concatenate([ori[..., 3:], ori[..., :3]], axis=-1)
-        wxyz /= np.linalg.norm(wxyz, axis=-1, keepdims=True)
+        norm = np.linalg.norm(wxyz, axis=-1, keepdims=True)
+        bad = np.argwhere(~((0.9 < norm[..., 0]) & (norm[..., 0] < 1.1)))
+        if bad.size:
+            f, j = (int(i) for i in bad[0])
+            raise TotalCaptureError(f"{ori_path}:{line_numbers[f]}: joint {names[j]}: "
+                                    f"quaternion of norm {norm[f, j, 0]:.3f}, expected 1")
+        wxyz /= norm
         R = M_OURS_BVH @ quat_wxyz_to_matrix(wxyz)
     return ViconTruth(names, np.arange(len(pos)) / RATE_HZ, p, R)
 

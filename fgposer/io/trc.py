@@ -66,7 +66,7 @@ def read_trc(path: str | os.PathLike) -> TrcMarkers:
             f"{path}: Units {units!r}; expected one of {', '.join(_TRC_UNITS_M)}"
         )
     names = tuple(n.strip() for n in lines[3].split("\t")[2:] if n.strip())
-    rows = []
+    rows, line_numbers = [], []
     for i, line in enumerate(lines[5:], start=6):
         if not line.strip():
             continue
@@ -77,15 +77,40 @@ def read_trc(path: str | os.PathLike) -> TrcMarkers:
             rows.append([float(c) if c.strip() else math.nan for c in cells[: 2 + 3 * len(names)]])
         except ValueError:
             raise OpenPoseError(f"{path}: line {i}: expected numbers") from None
+        line_numbers.append(i)
     if not rows:
         raise OpenPoseError(f"{path}: expected rows of Frame#, Time, X1, Y1, Z1, ...; none")
     data = np.array(rows)
+    _check_columns(path, data, line_numbers)
     return TrcMarkers(
         marker_names=names,
         frame_numbers=data[:, 0].astype(int),
         t_s=data[:, 1],
         p_trc_m=data[:, 2:].reshape(len(data), len(names), 3) * _TRC_UNITS_M[units],
     )
+
+
+def _check_columns(path: Path, data: np.ndarray, line_numbers: list[int]) -> None:
+    """OpenPoseError naming the line unless Frame# holds whole numbers >= 0, Time finite
+    increasing times and the markers finite coordinates or empty cells (NaN)."""
+    frame, t_s = data[:, 0], data[:, 1]
+    bad = np.flatnonzero((frame != np.rint(frame)) | (frame < 0) | (frame > 2**53))
+    if bad.size:
+        raise OpenPoseError(f"{path}: line {line_numbers[bad[0]]}: Frame#: expected a whole "
+                            f"number >= 0, got {frame[bad[0]]!r}")
+    bad = np.flatnonzero(~np.isfinite(t_s))
+    if bad.size:
+        raise OpenPoseError(f"{path}: line {line_numbers[bad[0]]}: Time: expected a finite "
+                            f"time in s, got {t_s[bad[0]]!r}")
+    bad = np.flatnonzero(np.diff(t_s) <= 0)
+    if bad.size:
+        i = bad[0] + 1
+        raise OpenPoseError(f"{path}: line {line_numbers[i]}: Time: expected times that "
+                            f"increase, got {t_s[i]!r} after {t_s[i - 1]!r}")
+    bad = np.flatnonzero(np.isinf(data[:, 2:]).any(axis=1))
+    if bad.size:
+        raise OpenPoseError(f"{path}: line {line_numbers[bad[0]]}: expected finite marker "
+                            f"coordinates (an empty cell for a missing marker), got inf")
 
 
 def write_trc(path: str | os.PathLike, marker_names: list[str] | tuple[str, ...],

@@ -286,14 +286,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     rec = load_recording(args.directory)
     method = load_method(args.method, config=args.config, lag=args.lag)
     exports = parse_formats(args.export) if args.export else ()
-    pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output")
+    pipeline.check_output(args.output, pipeline.RUN_MARKER, "an fgposer run output",
+                          args.overwrite)
     live = viz.viewer_url(spawn=args.spawn, connect=args.connect)  # fail before the work
     (est,), _ = pipeline.estimate_methods(
         rec, [method], clock_offset_s=_clock_offset_s(args), reference=args.reference,
         pose=args.pose, heading_axis=args.heading_axis, progress=_progress,
         on_calibrated=_print_calibration)
     doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd, connect=live,
-                             exports=exports, unit=args.unit)
+                             exports=exports, unit=args.unit, overwrite=args.overwrite)
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}"
           + (f"; exported {', '.join(exports)} (poses_online.*"
              + (", poses_smoothed.*" if est.T_smoothed is not None else "") + ")"
@@ -313,11 +314,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from fgposer.errors import OutputExistsError
     from fgposer.export import default_output, export, load_run
+    from fgposer.io.atomic import check_writable
 
     poses = load_run(args.run_dir, smoothed=args.smoothed)
     out = Path(args.output) if args.output else default_output(args.run_dir, args.format,
                                                                 args.smoothed)
+    if out.exists() and not args.overwrite:
+        raise OutputExistsError(f"{out}: exists; pass --overwrite to replace it")
+    check_writable(out)
     export(poses, args.format, out, unit=args.unit)
     print(f"wrote {out}: {len(poses.t_s)} frames of the {poses.which} estimate as "
           f"{args.format.upper()}")
@@ -330,7 +336,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from fgposer.recording import load_recording
 
     rec = load_recording(args.directory)
-    pipeline.check_output(args.output, pipeline.COMPARE_MARKER, "an fgposer compare output")
+    pipeline.check_output(args.output, pipeline.COMPARE_MARKER, "an fgposer compare output",
+                          args.overwrite)
     names = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not names:
         raise FgposerError(f"--methods {args.methods!r}: expected method names separated by "
@@ -340,7 +347,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     estimates, _ = pipeline.estimate_methods(
         rec, methods, clock_offset_s=_clock_offset_s(args), pose=args.pose,
         heading_axis=args.heading_axis, progress=_progress, on_calibrated=_print_calibration)
-    rows = pipeline.write_comparison(args.output, rec, estimates, connect=live)
+    rows = pipeline.write_comparison(args.output, rec, estimates, connect=live,
+                                     overwrite=args.overwrite)
     path = Path(args.output) / "timeline.rrd"
     if rec.truth is not None:
         print(_metrics_table(rows))
@@ -965,6 +973,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "OpenSense's base_heading_axis); default the recording's, else the "
                           "direction of the first steps of walking")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace an earlier run output at OUT (whole)")
     run.add_argument("--no-rrd", action="store_true", help="do not write OUT/timeline.rrd")
     run.add_argument("--export", metavar="FORMATS",
                      help="also write the poses as bvh, trc, mot and/or sto (comma-separated) "
@@ -992,6 +1002,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="BVH length unit (default cm; Blender: import with Scale 0.01)")
     export.add_argument("-o", "--output", metavar="FILE",
                         help="the file to write (default RUN_DIR/poses_online.<format>)")
+    export.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     export.set_defaults(func=_cmd_export)
 
     compare = sub.add_parser("compare", help="run several methods, one timeline side by side")
@@ -1003,6 +1014,8 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--pose", choices=("auto", "tpose", "npose"), help="as for run")
     compare.add_argument("--heading-axis", metavar="AXIS", help="as for run")
     compare.add_argument("-o", "--output", required=True, metavar="OUT")
+    compare.add_argument("--overwrite", action="store_true",
+                         help="replace an earlier compare output at OUT (whole)")
     viewer = compare.add_mutually_exclusive_group()
     viewer.add_argument("--spawn", action="store_true",
                         help="open a rerun viewer and stream the timeline to it as it is written")

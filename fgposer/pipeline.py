@@ -98,16 +98,17 @@ def estimate_methods(
 
 def write_run(out: str | os.PathLike, rec: Recording, est: Estimate,
               timeline: bool = True, connect: str | None = None,
-              exports: Sequence[str] = (), unit: str = "cm") -> dict:
+              exports: Sequence[str] = (), unit: str = "cm", overwrite: bool = True) -> dict:
     """One method's outputs (poses, frames.csv, calibration.json, metrics.json, and
     timeline.rrd unless ``timeline`` is False) written whole to ``out``, replacing an earlier
     run there; ``connect``: a rerun viewer's URL (``viz.viewer_url``) that gets the timeline
     as it is written; ``exports``: formats of ``fgposer.export`` (``bvh``, ``trc``, ...)
-    written beside them (BVH lengths in ``unit``). Returns the metrics document."""
+    written beside them (BVH lengths in ``unit``); an earlier run output at ``out`` is
+    replaced whole only with ``overwrite``. Returns the metrics document."""
     from fgposer import viz
     from fgposer.export import export_estimate
 
-    with staged_directory(out, RUN_MARKER, "an fgposer run output") as stage:
+    with staged_directory(out, RUN_MARKER, "an fgposer run output", overwrite) as stage:
         doc = write_estimate(est, rec, stage)
         if exports:
             export_estimate(est, stage, tuple(exports), unit)
@@ -121,13 +122,13 @@ def write_run(out: str | os.PathLike, rec: Recording, est: Estimate,
 def write_comparison(out: str | os.PathLike, rec: Recording, estimates: Sequence[Estimate],
                      extras: Callable[[Path], None] | None = None,
                      what: str = "an fgposer compare output",
-                     connect: str | None = None) -> list[dict]:
+                     connect: str | None = None, overwrite: bool = True) -> list[dict]:
     """Several methods' outputs, one folder each (``out/<method>/``), and one timeline with
     them side by side (``out/timeline.rrd``), written whole. ``extras(stage)`` may add files
     (the demo's recording). Returns each method's metrics."""
     from fgposer import viz
 
-    with staged_directory(out, COMPARE_MARKER, what) as stage:
+    with staged_directory(out, COMPARE_MARKER, what, overwrite) as stage:
         if extras is not None:
             extras(stage)
         docs = [write_estimate(est, rec, stage / est.method) for est in estimates]
@@ -135,10 +136,12 @@ def write_comparison(out: str | os.PathLike, rec: Recording, estimates: Sequence
     return docs
 
 
-def check_output(path: str | os.PathLike, marker: str, what: str) -> None:
-    """Refuse, before any work, an output folder that holds other files than an earlier
-    output of this kind (``staged_directory`` would refuse it only at the end)."""
-    check_target(path, marker, what)
+def check_output(path: str | os.PathLike, marker: str, what: str,
+                 overwrite: bool = True) -> None:
+    """Refuse, before any work, an output folder that cannot be written, holds other files
+    than an earlier output of this kind, or holds one and ``overwrite`` is not given
+    (``staged_directory`` would refuse it only at the end)."""
+    check_target(path, marker, what, overwrite)
 
 
 __all__ = ["check_output", "estimate_methods", "load_motion", "parse_unit", "write_comparison",

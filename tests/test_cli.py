@@ -80,10 +80,16 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
         assert (out / name).is_file()
     bad = run("run", str(rec), "--method", "nonsense", "-o", str(out))
     assert bad.returncode == 2 and "unknown method 'nonsense'" in bad.stderr
-    # a second run replaces the first whole: fixed-lag's smoothed poses, then none again
-    assert run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out)).returncode == 0
+    # a second run into it is refused before any work, unless --overwrite: then it replaces
+    # the first whole (fixed-lag's smoothed poses, then none again)
+    again = run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out))
+    assert again.returncode == 2 and "pass --overwrite to replace it" in again.stderr
+    assert "calibrated" not in again.stderr
+    assert run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out),
+               "--overwrite").returncode == 0
     assert (out / "poses_smoothed.csv").is_file()
-    assert run("run", str(rec), "--method", "full", "--no-rrd", "-o", str(out)).returncode == 0
+    assert run("run", str(rec), "--method", "full", "--no-rrd", "-o", str(out),
+               "--overwrite").returncode == 0
     assert not (out / "poses_smoothed.csv").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "rec"]  # no staging left
     mine = tmp_path / "mine"

@@ -5,13 +5,18 @@ the IMUs are simulated (no IMU recording of that subject exists here), so the te
 that the pipeline runs and degrades cleanly, not its accuracy.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import SHARED_DATA
 
+from fgposer.body import Skeleton
+from fgposer.errors import FgposerError
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.results import write_estimate
 from fgposer.estimator.run import Estimator
+from fgposer.estimator.startup import calibrate_causal
 from fgposer.imu import load_sensor_layout
 from fgposer.recording import Recording, Subject, load_recording, save_recording
 from fgposer.sim.noise import load_noise_profile
@@ -35,7 +40,7 @@ def test_video_and_imus_to_poses(tmp_path):
     except FileNotFoundError as err:
         pytest.skip(f"ONNX models not found: {err}")
     camera = next(iter(read_calibration_toml(CALIB).values()))
-    # 2 s of video: the camera must see the whole calibration hold (0.2-1.8 s)
+    # all of the clip (1.65 s): the camera must see most of the calibration hold (0.2-1.8 s)
     track = detect_video(TRIAL / "videos/cam01.mp4", MoveNet("lightning"), max_frames=120)
     assert (track.conf > 0.3).mean() > 0.8
     walk = make_walk(WalkParams(duration_s=6.0))
@@ -46,9 +51,18 @@ def test_video_and_imus_to_poses(tmp_path):
                     meta={"event_tpose_end_s": 2.0})
     root = save_recording(rec, tmp_path / "rec")
     rec = load_recording(root)
-    est = Estimator(rec, load_method("full"), clock_offset_s=0.0).run()
-    assert len(est.t_s) == 120
+    # the balancing subject does not hold the walk's T-pose: the camera's view of the hold
+    # does not fit it, and the calibration says so rather than go on
+    with pytest.raises(FgposerError, match="calibration refused: camera cam_01's keypoints fit "
+                                           "the hold pose only to"):
+        Estimator(rec, load_method("full"), clock_offset_s=0.0)
+    # calibrated on the IMUs alone, the real detections still run through the estimator
+    skeleton = Skeleton.from_height(1.75)
+    calib = calibrate_causal(replace(rec, cameras={}, keypoints={}), skeleton,
+                             clock_offset_s=0.0)
+    est = Estimator(rec, load_method("full"), skeleton, calib).run()
+    assert len(est.t_s) == len(track.t_s)  # the whole clip (100 frames)
     assert np.isfinite(est.T_online).all() and np.isfinite(est.q_online).all()
     doc = write_estimate(est, rec, tmp_path / "out")
-    assert doc["frames"] == 120 and "online" not in doc  # no ground truth, no accuracy
+    assert doc["frames"] == len(track.t_s) and "online" not in doc  # no ground truth, no accuracy
     assert (tmp_path / "out" / "poses_online.csv").is_file()

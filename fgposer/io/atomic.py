@@ -33,12 +33,32 @@ def replace_directory(new: Path, target: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def check_writable(target: str | os.PathLike) -> None:
+    """Refuse, before any work, an output path that cannot be written: FgposerError naming
+    the folder that stops it. Probed by creating (and removing) a folder beside ``target``,
+    which is what the output's staging will do, so a read-only or immutable folder, or a
+    file where a folder should be, is caught however the permissions are set."""
+    target = Path(target)
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise FgposerError(f"{target}: cannot write here: {parent} is a file, not a folder")
+    try:
+        probe = tempfile.mkdtemp(prefix=f".{target.name}.probe-", dir=parent)
+    except OSError as exc:
+        raise FgposerError(f"{target}: cannot write in {parent} ({exc.strerror})") from None
+    os.rmdir(probe)
+
+
 def check_target(target: str | os.PathLike, marker: str, what: str,
                  overwrite: bool = True) -> None:
     """Refuse ``target`` unless it is absent, empty, or an earlier output of this kind (holds
-    ``marker``; replaced only with ``overwrite``): OutputExistsError naming it. Commands call
-    it before any work, ``staged_directory`` again before it writes."""
+    ``marker``; replaced only with ``overwrite``), and unless it can be written
+    (:func:`check_writable`): OutputExistsError or FgposerError naming it. Commands call it
+    before any work, ``staged_directory`` again before it writes."""
     target = Path(target)
+    check_writable(target)
     if target.exists():
         earlier = (target / marker).exists()
         if earlier and not overwrite:
@@ -60,13 +80,20 @@ def staged_directory(target: str | os.PathLike, marker: str, what: str,
     """
     target = Path(target)
     check_target(target, marker, what, overwrite)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    except OSError as exc:
+        raise FgposerError(f"{target}: cannot write the output ({exc.strerror})") from None
     try:
         yield staging
         replace_directory(staging, target)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(staging, ignore_errors=True)
+        if isinstance(exc, OSError):  # a full disk, a permission lost meanwhile, ...
+            earlier = " (the earlier output there is as it was)" if target.exists() else ""
+            raise FgposerError(f"{target}: cannot write the output ({exc.strerror}); nothing "
+                               f"was written{earlier}") from None
         raise
 
 
@@ -77,6 +104,8 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     path = Path(path)
     if path.is_dir():
         raise FgposerError(f"{path}: is a folder; expected a file name to write")
+    if not path.parent.is_dir():
+        raise FgposerError(f"{path}: no folder {path.parent} to write it in")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
     except OSError as exc:

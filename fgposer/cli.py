@@ -105,6 +105,11 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _hz(rate: float | None) -> str:
+    """A rate for the user; a stream of one sample has none."""
+    return "? Hz (one sample: no rate)" if rate is None else f"{rate:.1f} Hz"
+
+
 def _load_motion(args: argparse.Namespace):
     from fgposer.pipeline import load_motion, parse_unit
     from fgposer.sim.walk import WalkParams
@@ -116,6 +121,9 @@ def _load_motion(args: argparse.Namespace):
                        template=template)
 
 
+MAX_SIM_CAMERAS = 16
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from fgposer.imu import load_sensor_layout
     from fgposer.io.calibration_toml import read_cameras
@@ -125,11 +133,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     sensors = load_sensor_layout(args.sensors)
     noise = load_noise_profile(args.noise)
+    if args.cameras.lstrip("+-").isdigit():
+        n = int(args.cameras)
+        if not 0 <= n <= MAX_SIM_CAMERAS:
+            raise FgposerError(f"--cameras {args.cameras}: expected a number of cameras, "
+                               f"0-{MAX_SIM_CAMERAS}, or a camera file")
     motion, report = _load_motion(args)
-    if args.cameras.isdigit():
+    if args.cameras.lstrip("+-").isdigit():
         cameras = cameras_for_motion(motion, int(args.cameras))
     else:
-        cameras = list(read_cameras(args.cameras).values())  # fgposer's or Pose2Sim's
+        # fgposer's or Pose2Sim's
+        cameras = _recording_cameras(list(read_cameras(args.cameras).values()))
     sim = simulate(motion, sensors, cameras, noise, args.seed, keypoint_layout=args.layout)
     out = save_simulation(sim, args.output, overwrite=args.overwrite)
     print(f"wrote {out}: {motion.name}, {motion.duration_s:.1f} s, {len(sensors)} IMUs "
@@ -155,14 +169,14 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     print(f"IMUs ({len(summary['imus'])}):")
     for name, imu in summary["imus"].items():
         print(f"  {name:14s} on {imu['segment']:12s} {imu['samples']:6d} samples "
-              f"at {imu['rate_hz']:.1f} Hz")
+              f"at {_hz(imu['rate_hz'])}")
     print(f"cameras ({len(summary['cameras'])}):")
     for name, cam in summary["cameras"].items():
         line = (f"  {name:8s} {cam['size_px'][0]}x{cam['size_px'][1]} px, fx {cam['fx_px']:.0f}"
                 f" px, at {cam['position_m']} m")
         if "layout" in cam:
             line += (f"\n           {cam['layout']}: {cam['frames']} frames at "
-                     f"{cam['rate_hz']:.1f} Hz, detection rate {100 * cam['detection_rate']:.1f}%"
+                     f"{_hz(cam['rate_hz'])}, detection rate {100 * cam['detection_rate']:.1f}%"
                      f", no person in {100 * cam['frames_without_person']:.1f}% of frames, "
                      f"mean conf {cam['mean_conf_detected']:.2f}")
         if "outlier_rate" in cam:
@@ -744,8 +758,32 @@ def _import_live_log(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recording_cameras(cameras: list) -> list:
+    """The cameras with names a recording accepts (letters, digits, _ and -: they become
+    TOML keys and file names), renamed where needed, each renaming said on stderr."""
+    import re
+
+    from fgposer.camera import Camera
+
+    out = []
+    for camera in cameras:
+        name = re.sub(r"[^A-Za-z0-9_-]", "_", camera.name) or "camera"
+        if name != camera.name:
+            print(f"note: camera {camera.name!r} is named {name!r} (recordings name cameras "
+                  f"with letters, digits, _ and - only)", file=sys.stderr)
+            camera = Camera.from_dict({**camera.to_dict(), "name": name}, f"camera {name}")
+        out.append(camera)
+    names = [c.name for c in out]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise FgposerError(f"cameras: the names {', '.join(twice)} are given to two cameras; "
+                           f"expected one name per camera")
+    return out
+
+
 def _save_cameras(cameras, path, dialect: str) -> None:
     """A camera file in fgposer's rig dialect or Pose2Sim's; both read everywhere."""
+    cameras = _recording_cameras(cameras)
     if dialect == "pose2sim":
         from fgposer.io.calibration_toml import write_calibration_toml
 

@@ -541,5 +541,19 @@ class TimelineStream:
 
 
 def view(path: str | Path) -> None:
-    """Open a saved timeline in the rerun viewer."""
-    subprocess.run([*_viewer_command(), str(path)], check=False)
+    """Open a saved timeline in the rerun viewer; FgposerError (one line) when the viewer
+    cannot start or exits with an error, so that the command says so instead of exiting 0."""
+    if sys.platform.startswith("linux") and not any(
+            os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        raise FgposerError(f"cannot open the rerun viewer: no display (DISPLAY and "
+                           f"WAYLAND_DISPLAY are unset); copy {path} to a machine with one and "
+                           f"open it there (rerun {Path(path).name})")
+    cmd = [*_viewer_command(), str(path)]
+    try:
+        done = subprocess.run(cmd, check=False)
+    except OSError as err:
+        raise FgposerError(f"cannot start the rerun viewer {cmd[0]}: "
+                           f"{err.strerror or err}") from None
+    if done.returncode != 0:
+        raise FgposerError(f"the rerun viewer {cmd[0]} exited with code {done.returncode} "
+                           f"(its message is above); the timeline {path} is as it was")

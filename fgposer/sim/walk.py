@@ -84,6 +84,9 @@ def _periodic_fourier(table: tuple[tuple[float, float], ...], harmonics: int = _
 _CURVES = {name: _periodic_fourier(table) for name, table in GAIT_TABLES.items()}
 
 
+MAX_DURATION_S = 3600.0  # the longest walk simulated
+
+
 @dataclass(frozen=True)
 class WalkParams:
     """Parameters of the procedural walk.
@@ -110,8 +113,13 @@ class WalkParams:
             raise FgposerError(f"path: expected 'straight', 'circle' or 'figure8', got "
                              f"{self.path!r}")
         for name in ("speed_m_s", "radius_m", "duration_s", "rate_hz", "tpose_s"):
-            if not getattr(self, name) > 0:
+            if not 0 < getattr(self, name) < float("inf"):
                 raise FgposerError(f"{name}: expected a positive number, got {getattr(self, name)}")
+        if self.duration_s > MAX_DURATION_S:  # checked before anything is allocated
+            raise FgposerError(f"duration_s: expected at most {MAX_DURATION_S:.0f} s (an "
+                               f"hour), got {self.duration_s:g}")
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise FgposerError(f"rate_hz: expected 10-1000 Hz, got {self.rate_hz:g}")
         if self.step_length_m is not None and not 0.2 <= self.step_length_m <= 1.2:
             raise FgposerError(f"step_length_m: expected 0.2-1.2 m, got {self.step_length_m}")
         if self.duration_s < self.tpose_s + 4.0:

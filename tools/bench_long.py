@@ -96,7 +96,7 @@ def main() -> None:
     print(f"  ratio last/first: wall {w2 / w1:.3f}, CPU {c2 / c1:.3f} (target <= 1.1)")
     print(f"  memory: {marks['rss_1min_mb']:.0f} MB after the first minute, {rss_end:.0f} MB at "
           f"the end: +{growth:.0f} MB, of which the output arrays filled meanwhile "
-          f"{grown:.0f} MB: +{growth - grown:.0f} MB beyond them (target <= 50)")
+          f"{grown:.0f} MB: {growth - grown:+.0f} MB beyond them (target <= 50)")
     print(f"  real time: {1e3 / motion.rate_hz:.1f} ms per frame; the take's median "
           f"{1e3 * np.median(wall):.2f} ms, p95 {1e3 * np.percentile(wall, 95):.2f} ms")
 

@@ -28,7 +28,7 @@ import numpy as np
 import tomli_w
 from numpy.typing import ArrayLike
 
-from fgposer.camera import Camera
+from fgposer.camera import MAX_SIZE_PX, Camera
 from fgposer.config import load_toml
 from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_shape, rotation_z
@@ -313,8 +313,9 @@ def load_intrinsics(path: str | Path) -> tuple[np.ndarray, np.ndarray, int, int]
     size = []
     for key in ("width_px", "height_px"):
         value = doc.get(key)
-        if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-            raise FgposerError(f"{path}: key '{key}': expected a positive integer, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_SIZE_PX:
+            raise FgposerError(f"{path}: key '{key}': expected a positive integer up to "
+                               f"{MAX_SIZE_PX}, got {value!r}")
         size.append(value)
     return out[0], out[1], size[0], size[1]
 

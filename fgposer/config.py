@@ -34,7 +34,7 @@ from fgposer.errors import FgposerError, MissingFileError
 
 __all__ = [
     "MISSING", "ConfigError", "ConfigTable", "available_configs", "config_dir", "config_path",
-    "dataclass_from_table", "load_config", "load_toml", "shipped_config",
+    "dataclass_from_table", "load_config", "load_toml", "printable", "shipped_config",
 ]
 
 
@@ -160,6 +160,12 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
+def printable(text: str) -> str:
+    """``text`` for a one-line message: characters that do not print (a newline in a TOML
+    key, say) escaped as repr escapes them."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def _is_finite(number: int | float) -> bool:
     """True for a finite float or an int that a float holds (TOML integers have any size)."""
     try:
@@ -210,7 +216,7 @@ class ConfigTable:
 
     def where(self, key: str | None = None) -> str:
         """How messages name the table (and key): ``PATH: [table] key``."""
-        parts = [p for p in (self.label, key) if p]
+        parts = [printable(p) for p in (self.label, key) if p]
         return f"{self.path}: {' '.join(parts)}" if parts else self.path
 
     def fail(self, key: str | None, message: str) -> NoReturn:
@@ -268,6 +274,8 @@ class ConfigTable:
             ok = isinstance(value, kind)
         if not ok:
             self.fail(key, f"expected {expected}, got {_show(value)}")
+        if kind is int and not -(2**63) <= value < 2**63:  # TOML's; tomllib reads any size
+            self.fail(key, f"expected a 64-bit integer, got {_show(value)}")
         if kind is float and not _is_finite(value):
             self.fail(key, f"expected a finite number, got {_show(value)}")
         if choices is not None and value not in choices:

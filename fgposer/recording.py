@@ -33,6 +33,7 @@ import tomli_w
 from fgposer.body.keypoints import LAYOUTS
 from fgposer.body.segments import canonical_segment
 from fgposer.camera import Camera
+from fgposer.config import printable
 from fgposer.errors import FgposerError
 from fgposer.geometry import check_finite, check_quat_wxyz, check_rotation_matrix, check_shape
 from fgposer.io.atomic import staged_directory
@@ -522,7 +523,7 @@ class _Table:
 
     def fail(self, key: str | None, message: str) -> NoReturn:
         where = "" if key is None else f"field {key!r}: "
-        raise RecordingError(f"{MANIFEST_NAME}: {self.label}{where}{message}")
+        raise RecordingError(f"{MANIFEST_NAME}: {printable(self.label)}{where}{message}")
 
     def get(
         self, key: str, kinds: type | tuple[type, ...], expected: str, default: Any = _MISSING
@@ -657,7 +658,7 @@ def _read_meta(top: _Table) -> dict[str, MetaValue]:
 def _read_cameras(top: _Table) -> dict[str, Camera]:
     cameras: dict[str, Camera] = {}
     for cam_name, data in top.subtables("camera", "name").items():
-        where = f"{MANIFEST_NAME}: [camera.{cam_name}]"
+        where = f"{MANIFEST_NAME}: [camera.{printable(cam_name)}]"
         try:
             camera = Camera.from_dict(data, where)
         except (ValueError, KeyError, TypeError) as exc:

@@ -10,6 +10,7 @@ import pytest
 
 from fgposer.body.segments import JOINT_NAMES
 from fgposer.camera import Camera
+from fgposer.errors import FgposerError
 from fgposer.geometry import exp_so3
 from fgposer.recording import (
     GroundTruth,
@@ -254,7 +255,9 @@ def test_a_failed_save_keeps_the_earlier_recording(recording: Recording, saved: 
         raise OSError("disk full")
 
     fewer = dataclasses.replace(recording, imus={"pelvis": recording.imus["pelvis"]})
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(FgposerError, match=r"cannot write the output \(disk full\); nothing "
+                                           r"was written \(the earlier output there is as it "
+                                           r"was\)"):
         save_recording(fewer, saved, overwrite=True, extras=fail)
     assert sorted(load_recording(saved).imus) == sorted(recording.imus)
     assert [p.name for p in saved.parent.iterdir()] == [saved.name]

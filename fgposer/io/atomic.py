@@ -92,8 +92,9 @@ def staged_directory(target: str | os.PathLike, marker: str, what: str,
         shutil.rmtree(staging, ignore_errors=True)
         if isinstance(exc, OSError):  # a full disk, a permission lost meanwhile, ...
             earlier = " (the earlier output there is as it was)" if target.exists() else ""
-            raise FgposerError(f"{target}: cannot write the output ({exc.strerror}); nothing "
-                               f"was written{earlier}") from None
+            raise FgposerError(f"{target}: cannot write the output "
+                               f"({exc.strerror or exc}); nothing was written{earlier}") \
+                from None
         raise
 
 

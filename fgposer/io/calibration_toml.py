@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from fgposer.camera import Camera
+from fgposer.config import printable
 from fgposer.errors import FgposerError
 from fgposer.geometry import exp_so3
 from fgposer.io.camera_rig import load_camera_rig
@@ -116,11 +117,11 @@ def _cameras_by_table(path: Path, doc: dict[str, Any]) -> dict[str, Camera]:
     for key, table in doc.items():
         if key in NON_CAMERA_TABLES:
             continue
-        camera = camera_from_table(table, key, f"{path} [{key}]")
+        camera = camera_from_table(table, key, f"{path} [{printable(key)}]")
         if camera.name in names:
             raise CalibrationError(
-                f"{path} [{key}]: key 'name': camera {camera.name!r} appears twice "
-                f"(also in [{names[camera.name]}])"
+                f"{path} [{printable(key)}]: key 'name': camera {camera.name!r} appears twice "
+                f"(also in [{printable(names[camera.name])}])"
             )
         cameras[key], names[camera.name] = camera, key
     if not cameras:

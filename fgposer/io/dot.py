@@ -90,6 +90,7 @@ CLOCK_WRAP_S = SAMPLE_TIME_FINE_MODULUS / 1e6
 DOT_OUTPUT_RATES_HZ = (1.0, 4.0, 10.0, 12.0, 15.0, 20.0, 30.0, 60.0, 120.0)
 RATE_SNAP = 0.01
 RATE_DISAGREEMENT = 0.05  # a header rate this far from the clock's gets a note
+MAX_RATE_HZ = 1e6  # SampleTimeFine counts µs: it cannot time samples any faster
 
 # Normalised metadata keys (lower case, letters and digits only) -> what they give.
 TAG_KEYS = ("devicetag", "tag")
@@ -122,9 +123,9 @@ def _header_rate_hz(metadata: dict[str, str], path: Path) -> float | None:
     if text is None:
         return None
     match = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?)\s*(?:hz)?\s*", text, re.IGNORECASE)
-    if match is None or float(match.group(1)) <= 0:
-        raise ImuFileError(f"{path}: metadata output rate: expected a rate such as '60Hz', "
-                           f"got {text!r}")
+    if match is None or not 0 < float(match.group(1)) <= MAX_RATE_HZ:
+        raise ImuFileError(f"{path}: metadata output rate: expected a rate such as '60Hz' "
+                           f"(at most {MAX_RATE_HZ:g} Hz, the µs clock's), got {text!r}")
     return float(match.group(1))
 
 

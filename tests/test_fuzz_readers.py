@@ -49,6 +49,7 @@ from fgposer.camera_calibration import load_intrinsics
 from fgposer.config import config_path
 from fgposer.errors import FgposerError
 from fgposer.estimator.methods import BACKENDS, MethodConfig, load_method
+from fgposer.geometry import QUAT_NORM_TOLERANCE
 from fgposer.imu import SensorLayout, load_sensor_layout
 from fgposer.io.bvh import BvhMotion, read_bvh
 from fgposer.io.calibration_toml import read_calibration_toml, read_cameras
@@ -301,9 +302,11 @@ def check_increasing(t_s: np.ndarray) -> None:
     assert t_s.ndim == 1 and len(t_s) > 0 and np.all(np.diff(t_s) > 0)
 
 
-def check_unit_quaternions(quat_wxyz: np.ndarray) -> None:
+def check_unit_quaternions(quat_wxyz: np.ndarray, atol: float = 1e-6) -> None:
+    """Unit quaternions: to rounding where a reader renormalises (the vendor readers), else
+    within ``atol`` (a recording stores them as given, within QUAT_NORM_TOLERANCE)."""
     finite(quat_wxyz)
-    np.testing.assert_allclose(np.linalg.norm(quat_wxyz, axis=-1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(quat_wxyz, axis=-1), 1.0, atol=atol)
 
 
 def check_samples(samples: SensorSamples) -> None:
@@ -329,7 +332,7 @@ def check_recording(rec: Recording) -> None:
     assert isinstance(rec, Recording)
     for imu in rec.imus.values():
         check_increasing(imu.t_s)
-        check_unit_quaternions(imu.quat_wxyz)
+        check_unit_quaternions(imu.quat_wxyz, QUAT_NORM_TOLERANCE)
         finite(imu.acc_m_s2)
     for camera in rec.cameras.values():
         check_camera(camera)
@@ -1250,3 +1253,31 @@ def test_integers_beyond_64_bits(tmp_path, valid):
                  INTRINSICS.replace("width_px = 640", "width_px = 1" + "0" * 25))
     refused(lambda: load_intrinsics(path), path, "key 'width_px': expected a positive integer "
                                                  "up to 2147483647")
+
+
+def test_bvh_lengths_that_overflow(tmp_path):
+    # the offsets came out inf with unit_m = 1e300, and forward kinematics with them
+    path = write(tmp_path, "clip.bvh", BVH.replace("OFFSET 0.0 90.0 0.0", "OFFSET 1e308 90.0 0.0"))
+    refused(lambda: read_bvh(path, unit_m=1e300), path, "a length of inf m .* expected "
+                                                        "lengths within 1e\\+06 m")
+    refused(lambda: read_bvh(path, unit_m=0.01), path, "a length of 1e\\+306 m")
+
+
+def test_names_that_do_not_print_in_a_recording_or_mapping(tmp_path, valid):
+    # a line separator in a table, file or array name broke the message's line
+    folder = tmp_path / "rec"
+    shutil.copytree(valid["recording"], folder)
+    manifest = folder / "recording.toml"
+    doc = tomllib.loads(manifest.read_text())
+    manifest.write_text(tomli_w.dumps({**doc, "imu": {**doc["imu"], "\x1e": 0}}))
+    refused(lambda: load_recording(folder), manifest, r"expected a \[imu.\\x1e\] table")
+    head = {**doc["imu"]["head"], "file": "imu/\r.npz"}
+    manifest.write_text(tomli_w.dumps({**doc, "imu": {**doc["imu"], "head": head}}))
+    refused(lambda: load_recording(folder), manifest, r"imu/\\r.npz: file not found")
+    manifest.write_text(tomli_w.dumps(doc))
+    npz = folder / "imu" / "head.npz"
+    with np.load(npz) as arrays:
+        np.savez(npz, t_s=arrays["t_s"], quat_wxyz=arrays["quat_wxyz"], **{"\x1e0": np.zeros(2)})
+    refused(lambda: load_recording(folder), npz, r"the file holds t_s, quat_wxyz, \\x1e0")
+    path = write(tmp_path, "mapping.toml", '[imu."\\r"]\nsegment = 0\n')
+    refused(lambda: read_segment_mapping(path), path, r"\[imu.\\r\]: expected segment")

@@ -53,6 +53,9 @@ UNIT_CANDIDATES_M: dict[str, float] = {
 }
 FIGURE_HEIGHT_RANGE_M = (1.2, 2.2)  # plausible adult figure height, metres
 TYPICAL_HEIGHT_M = 1.7
+# Longest offset or translation read, m: far beyond any capture volume (a longer one is a
+# corrupt file or a wrong unit_m), and short enough that forward kinematics' sums stay finite.
+MAX_LENGTH_M = 1e6
 
 _CHANNELS = {f"{a}{kind}": (kind, "XYZ".index(a)) for a in "XYZ"
              for kind in ("position", "rotation")}
@@ -503,6 +506,12 @@ def read_bvh(path: str | Path, unit_m: float | None = None,
     elif not (unit_m > 0 and math.isfinite(unit_m)):
         raise FgposerError(f"{source}: unit_m: expected metres per file unit > 0, got {unit_m}")
 
+    longest_m = max(np.abs(offsets_ours).max(initial=0.0),
+                    np.abs(translation_ours).max(initial=0.0)) * unit_m
+    if not longest_m <= MAX_LENGTH_M:
+        raise FgposerError(f"{source}: a length of {longest_m:.3g} m (at {unit_m:g} m per file "
+                           f"unit); expected lengths within {MAX_LENGTH_M:g} m (a wrong number "
+                           f"in the file, or a wrong unit_m)")
     motion = BvhMotion(
         name=path.stem,
         joint_names=names,

@@ -543,6 +543,7 @@ class _Table:
         tables = self.get(key, dict, f"[{key}.<{what}>] tables", default={})
         for name, value in tables.items():
             if not isinstance(value, dict):
+                name = printable(name)
                 self.fail(key, f"expected a [{key}.{name}] table, got {name} = {value!r}")
         return tables
 
@@ -561,9 +562,11 @@ def _read_npz(root: Path, table: _Table, fields: tuple[str, ...]) -> tuple[str, 
             "file", f"expected a relative path to a .npz file inside the recording, got {rel!r}"
         )
     path = root.joinpath(*parts)
+    rel = printable(rel)  # from here on for messages, which stay one line
     if not path.is_file():
         raise RecordingError(
-            f"{rel}: file not found in {root} (named by {MANIFEST_NAME} {table.label}field 'file')"
+            f"{rel}: file not found in {root} (named by {MANIFEST_NAME} "
+            f"{printable(table.label)}field 'file')"
         )
     try:
         npz = np.load(path, allow_pickle=False)
@@ -576,7 +579,7 @@ def _read_npz(root: Path, table: _Table, fields: tuple[str, ...]) -> tuple[str, 
                 if name not in npz.files:
                     raise RecordingError(
                         f"{rel}: field {name!r}: missing; expected arrays {', '.join(fields)}, "
-                        f"the file holds {', '.join(npz.files) or 'none'}"
+                        f"the file holds {', '.join(map(printable, npz.files)) or 'none'}"
                     )
             arrays = {}
             for name in fields:
@@ -700,8 +703,8 @@ def _read_keypoints(root: Path, cam_name: str, data: Any,
     if cam_name not in cameras:
         table.fail(
             None,
-            f"no camera {cam_name!r}; expected a [camera.{cam_name}] table "
-            f"(cameras: {', '.join(cameras) or 'none'})",
+            f"no camera {cam_name!r}; expected a [camera.{printable(cam_name)}] table "
+            f"(cameras: {', '.join(map(printable, cameras)) or 'none'})",
         )
     layout = table.get("layout", str, "a keypoint layout name such as 'coco17'")
     if layout not in LAYOUTS:

@@ -37,6 +37,7 @@ import numpy as np
 
 from fgposer.body.segments import JOINT_NAMES, canonical_segment
 from fgposer.camera import Camera
+from fgposer.config import printable
 from fgposer.errors import FgposerError
 from fgposer.estimator.heading import parse_axis
 from fgposer.estimator.poses import POSES
@@ -193,12 +194,12 @@ def read_segment_mapping(path: str | os.PathLike) -> SegmentMapping:
     for sensor, entry in table.items():
         segment = entry.get("segment") if isinstance(entry, dict) else None
         if not isinstance(segment, str):
-            raise ImportFilesError(f"{path}: [imu.{sensor}]: expected segment = \"<segment>\" "
-                               f"(e.g. \"pelvis\", \"l_thigh\", \"femur_r\")")
+            raise ImportFilesError(f"{path}: [imu.{printable(sensor)}]: expected segment = "
+                                   f"\"<segment>\" (e.g. \"pelvis\", \"l_thigh\", \"femur_r\")")
         try:
             segments[str(sensor)] = opensim_segment(segment)
         except ValueError as exc:
-            raise ImportFilesError(f"{path}: [imu.{sensor}] segment: {exc}") from None
+            raise ImportFilesError(f"{path}: [imu.{printable(sensor)}] segment: {exc}") from None
     unknown = sorted(set(doc) - {"imu"})
     if unknown:
         raise ImportFilesError(f"{path}: unknown top-level keys {unknown}; expected only [imu.*]")

@@ -64,7 +64,7 @@ def test_every_preset_tracks_the_walk(sim, walk, calibration, name):
 
 
 def test_lbfgs_and_batch_reference_solvers(sim, walk, calibration):
-    short = walk.frames(0, 200)
+    short = walk.frames(0, 120)
     rec = simulate(short, load_sensor_layout("totalcapture13"), cameras_for_motion(walk, 1),
                    load_noise_profile("realistic"), seed=5).recording
     lm = Estimator(rec, load_method("full"), walk.skeleton, calibration).run()

@@ -147,12 +147,12 @@ def test_cameras_for_motion_gives_up_past_max_radius(skel):
 # ------------------------------------------------------------------ rig files
 
 
-def assert_same_cameras(a, b):
+def assert_same_cameras(a, b, atol=0.0):
     assert [c.name for c in a] == [c.name for c in b]
     for x, y in zip(a, b, strict=True):
         assert (x.width_px, x.height_px) == (y.width_px, y.height_px)
         for field in ("K", "dist", "R_cam_world", "t_cam_world"):
-            np.testing.assert_array_equal(getattr(x, field), getattr(y, field))
+            np.testing.assert_allclose(getattr(x, field), getattr(y, field), rtol=0, atol=atol)
 
 
 def test_rig_file_round_trip(tmp_path):
@@ -163,7 +163,10 @@ def test_rig_file_round_trip(tmp_path):
 
 
 def test_shipped_lab4_rig_is_ring_cameras_4():
-    assert_same_cameras(load_camera_rig(config_path("cameras/lab4.toml")), ring_cameras(4))
+    # The shipped file was written on one machine; another machine's libm may differ from it in
+    # the last bit of a cosine, so this compares to 1e-12, the round trip above exactly.
+    assert_same_cameras(load_camera_rig(config_path("cameras/lab4.toml")), ring_cameras(4),
+                        atol=1e-12)
 
 
 def test_save_rejects_duplicate_names(tmp_path):

@@ -506,8 +506,9 @@ def read_bvh(path: str | Path, unit_m: float | None = None,
     elif not (unit_m > 0 and math.isfinite(unit_m)):
         raise FgposerError(f"{source}: unit_m: expected metres per file unit > 0, got {unit_m}")
 
-    longest_m = max(np.abs(offsets_ours).max(initial=0.0),
-                    np.abs(translation_ours).max(initial=0.0)) * unit_m
+    with np.errstate(over="ignore"):  # an overflow is inf, refused just below
+        longest_m = max(np.abs(offsets_ours).max(initial=0.0),
+                        np.abs(translation_ours).max(initial=0.0)) * unit_m
     if not longest_m <= MAX_LENGTH_M:
         raise FgposerError(f"{source}: a length of {longest_m:.3g} m (at {unit_m:g} m per file "
                            f"unit); expected lengths within {MAX_LENGTH_M:g} m (a wrong number "

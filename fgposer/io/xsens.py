@@ -289,7 +289,9 @@ def _times(table: TextTable, header: dict[str, str], rate_hz: float | None
         raise ImuFileError(f"{path}: expected '// Update Rate: ...Hz' in the header (or pass "
                            f"rate_hz): the time comes from PacketCounter, as SampleTimeFine "
                            f"is absent or empty")
-    return (counter / rate_hz, rate_hz, PACKET_COUNTER_MODULUS / rate_hz, dropped,
+    with np.errstate(over="ignore"):  # a tiny rate overflows to inf, refused by the caller
+        t_s = counter / rate_hz
+    return (t_s, rate_hz, PACKET_COUNTER_MODULUS / rate_hz, dropped,
             f"time from PacketCounter / {rate_hz:g} Hz{stf_note}")
 
 

@@ -225,6 +225,10 @@ class KeypointTrack:
         t_s: (F,) frame times, s, strictly increasing.
         uv_px: (F, K, 2) pixel coordinates (u right, v down) in the camera's distorted image.
         conf: (F, K) detection confidence in [0, 1].
+        video: the video the detections come from (a path), or None; the timeline shows
+            its frames under the detections. Only referred to, never copied.
+        video_offset_s: a video frame at presentation time p (s from the video's start)
+            was taken at t_s = p + video_offset_s.
     """
 
     layout: str
@@ -232,6 +236,8 @@ class KeypointTrack:
     t_s: np.ndarray
     uv_px: np.ndarray
     conf: np.ndarray
+    video: str | None = None
+    video_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         layout = _text(self.layout, "layout")
@@ -275,7 +281,14 @@ class KeypointTrack:
                 f"field 'uv_px': NaN at frame {f}, keypoint {k} ({names[k]!r}) where "
                 f"conf = {float(conf[f, k])!r} > 0; a missing detection must have conf 0"
             )
-        _freeze(self, layout=layout, names=names, t_s=t_s, uv_px=uv_px, conf=conf)
+        video = None if self.video is None else _text(os.fspath(self.video), "video")
+        offset = self.video_offset_s
+        if isinstance(offset, bool) or not isinstance(offset, (int, float, np.floating)) \
+                or not math.isfinite(offset):
+            raise FgposerError(f"field 'video_offset_s': expected a finite number of seconds, "
+                               f"got {offset!r}")
+        _freeze(self, layout=layout, names=names, t_s=t_s, uv_px=uv_px, conf=conf,
+                video=video, video_offset_s=float(offset))
 
 
 @dataclass(frozen=True, eq=False)
@@ -493,6 +506,9 @@ def _write_recording(rec: Recording, root: Path) -> None:
             "names": list(track.names),
             "file": rel,
         }
+        if track.video is not None:  # referred to by its absolute path, never copied
+            doc["keypoints"][name]["video"] = str(Path(track.video).absolute())
+            doc["keypoints"][name]["video_offset_s"] = track.video_offset_s
     if rec.truth is not None:
         truth = rec.truth
         rel = write(
@@ -715,6 +731,15 @@ def _read_keypoints(root: Path, cam_name: str, data: Any,
     except ValueError as exc:
         raise RecordingError(f"{MANIFEST_NAME}: {table.label}{exc}") from None
     rel, arrays = _read_npz(root, table, ("t_s", "uv_px", "conf"))
+    video = table.get("video", str, "the path of the video the detections come from",
+                      default=None)
+    if video is not None:
+        if not video.strip():
+            table.fail("video", "expected the path of a video, got an empty string")
+        video = str(root / video)  # relative to the recording's directory, if not absolute
+    offset = table.get("video_offset_s", (int, float), "a number of seconds", default=0.0)
+    if not math.isfinite(offset):
+        table.fail("video_offset_s", f"expected a finite number of seconds, got {offset!r}")
     table.finish()
     uv = arrays["uv_px"]
     if uv.ndim == 3 and uv.shape[1] != len(names):
@@ -725,7 +750,8 @@ def _read_keypoints(root: Path, cam_name: str, data: Any,
     if names != LAYOUTS[layout].names:  # checked here, so that the message names the manifest
         table.fail("names", f"expected the {layout} keypoint names in order "
                             f"{list(LAYOUTS[layout].names)}, got {list(names)}")
-    return _build(f"{rel}: ", KeypointTrack, layout=layout, names=names, **arrays)
+    return _build(f"{rel}: ", KeypointTrack, layout=layout, names=names, **arrays,
+                  video=video, video_offset_s=float(offset))
 
 
 def _read_truth(root: Path, top: _Table) -> GroundTruth | None:

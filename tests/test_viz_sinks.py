@@ -117,7 +117,7 @@ def test_write_timeline_streams_every_frame_to_a_live_viewer(estimates, grpc_ser
     for method in ("full", "fixed-lag"):
         assert rows[f"/world/{method}/skeleton"] == F
         assert rows[f"/world/cam0/{method}/detections"] == F
-        assert rows[f"/plots/{method}/solve_ms"] == F
+        assert rows[f"/plots/solve_ms/{method}"] == F
     assert rows["/world/fixed-lag/smoothed"] == rows["/world/truth/skeleton"] == F
     assert {"/world", "/world/floor", "/world/cam0"} <= static
     # the viewer got every entity's every frame, as the file did
@@ -158,10 +158,15 @@ def test_timeline_stream_sends_each_frame_as_it_comes(estimates, grpc_server, tm
     assert {"/world", "/world/floor", "/world/cam0"} <= static
     # the same entities, frame for frame, as the whole take's timeline
     whole, _ = _read(viz.write_timeline(tmp_path / "whole.rrd", rec, [est]))
-    for entity in (skeleton_path, f"/world/{name}/smoothed", f"/plots/{name}/solve_ms",
-                   f"/plots/{name}/contact_confidence/left", f"/plots/{name}/lower_foot/right",
-                   f"/log/{name}"):
+    lanes = [e for e in whole if e.startswith(f"/plots/flags/{name}/")]
+    assert lanes  # the take has flags
+    for entity in (skeleton_path, f"/world/{name}/smoothed", f"/world/{name}/joints",
+                   f"/world/{name}/pelvis", f"/plots/solve_ms/{name}",
+                   f"/plots/contact/{name}/left", f"/plots/contact/{name}/lower_foot",
+                   *lanes):
         assert rows[entity] == whole[entity], entity
+    # live: a row when a flag comes on, and the episode's row when it goes off
+    assert rows[f"/log/{name}"] == 2 * whole[f"/log/{name}"]
     assert _received(received, (rows, static)) == (rows, static)
     compared = _same_data(tmp_path / "live.rrd", received)
     assert compared.returncode == 0, compared.stderr[-2000:]

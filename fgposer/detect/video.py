@@ -82,4 +82,5 @@ def detect_video(path: str | os.PathLike[str], detector: Detector,
     uv_px[missing] = np.nan
     layout = detector.layout
     return KeypointTrack(layout=layout.name, names=layout.names,
-                         t_s=np.arange(len(uvs)) / fps, uv_px=uv_px, conf=conf)
+                         t_s=np.arange(len(uvs)) / fps, uv_px=uv_px, conf=conf,
+                         video=str(path.resolve()), video_offset_s=0.0)

@@ -205,7 +205,8 @@ def recording_until(rec: Recording, t_s: float | None) -> Recording | None:
         n = int(np.searchsorted(track.t_s, t_s, side="right"))
         if n:
             keypoints[camera] = KeypointTrack(track.layout, track.names, track.t_s[:n],
-                                              track.uv_px[:n], track.conf[:n])
+                                              track.uv_px[:n], track.conf[:n], track.video,
+                                              track.video_offset_s)
     return Recording(rec.name, rec.subject, imus, {c: rec.cameras[c] for c in keypoints},
                      keypoints, meta=rec.meta)
 

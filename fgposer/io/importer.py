@@ -30,7 +30,7 @@ from __future__ import annotations
 import os
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -358,15 +358,22 @@ def read_keypoint_source(source: Source, cameras: dict[str, Camera] | None,
         camera = find_camera(cameras, source.camera, str(calibration))
     if not path.is_dir():
         raise ImportFilesError(f"{path}: not a folder; expected OpenPose JSON files")
+    try:
+        video = video_beside(path)
+    except FgposerError:
+        if fps is None:
+            raise
+        video = None  # with --fps, a video is only shown on the timeline: not needed
     if fps is not None:
         rate, rate_source = float(fps), "--fps"
     else:
-        video = video_beside(path)
         if video is None:
             raise ImportFilesError(f"{path}: no video beside the JSON folder to read the frame "
                                f"rate from; pass --fps F")
         rate, rate_source = video_fps(video), f"video {video.name}"
     track = read_openpose(path, layout=layout, fps=rate)
+    if video is not None:  # the timeline shows it under the detections (frame n at n / fps)
+        track = replace(track, video=str(video.resolve()), video_offset_s=0.0)
     w, h = camera.width_px, camera.height_px
     seen = track.uv_px[np.isfinite(track.uv_px[..., 0])]
     if len(seen) and ((seen[:, 0] > 1.5 * w).mean() > 0.05

@@ -71,7 +71,8 @@ def _with_track(rec: Recording, camera: str, fault: str, text: str,
                 **fields: np.ndarray) -> Recording:
     old = rec.keypoints[camera]
     track = KeypointTrack(old.layout, old.names, fields.get("t_s", old.t_s),
-                          fields.get("uv_px", old.uv_px), fields.get("conf", old.conf))
+                          fields.get("uv_px", old.uv_px), fields.get("conf", old.conf),
+                          old.video, old.video_offset_s)
     return _noted(rec, fault, text, keypoints={**rec.keypoints, camera: track})
 
 

@@ -291,6 +291,18 @@ def _flag_summary(est, output: str) -> str | None:
     return f"{flagged} of {len(est.flags)} frames flagged: {counts} (see {output}/frames.csv)"
 
 
+def _uncertainty_summary(est, output: str) -> str:
+    from fgposer.estimator.results import root_sigma_cm
+
+    sigma = root_sigma_cm(est.root_cov)
+    ok = np.isfinite(sigma)
+    which = "smoothed" if est.T_smoothed is not None else "online"
+    median = f"{np.median(sigma[ok]):.1f} cm median" if ok.any() else "none finite"
+    return (f"root position sigma ({which}, worst direction): {median}, {int(ok.sum())} of "
+            f"{len(sigma)} frames; {np.median(est.uncertainty_ms):.2f} ms/frame median to "
+            f"compute (see {output}/frames.csv root_sigma_cm, poses.npz root_position_cov_m2)")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
@@ -306,7 +318,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     (est,), _ = pipeline.estimate_methods(
         rec, [method], clock_offset_s=_clock_offset_s(args), reference=args.reference,
         pose=args.pose, heading_axis=args.heading_axis, progress=_progress,
-        on_calibrated=_print_calibration)
+        on_calibrated=_print_calibration, uncertainty=args.uncertainty)
     doc = pipeline.write_run(args.output, rec, est, timeline=not args.no_rrd, connect=live,
                              exports=exports, unit=args.unit, overwrite=args.overwrite)
     print(f"wrote {args.output}: {len(est.t_s)} frames, method {method.name}"
@@ -320,6 +332,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = _flag_summary(est, args.output)
     if summary:
         print(summary)
+    if est.root_cov is not None:
+        print(_uncertainty_summary(est, args.output))
     stopped = _interrupted([est], args.output)
     if stopped:
         print(f"fgposer run: {stopped}", file=sys.stderr)
@@ -360,7 +374,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     live = viz.viewer_url(spawn=args.spawn, connect=args.connect)
     estimates, _ = pipeline.estimate_methods(
         rec, methods, clock_offset_s=_clock_offset_s(args), pose=args.pose,
-        heading_axis=args.heading_axis, progress=_progress, on_calibrated=_print_calibration)
+        heading_axis=args.heading_axis, progress=_progress, on_calibrated=_print_calibration,
+        uncertainty=args.uncertainty)
     rows = pipeline.write_comparison(args.output, rec, estimates, connect=live,
                                      overwrite=args.overwrite)
     path = Path(args.output) / "timeline.rrd"
@@ -941,6 +956,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+UNCERTAINTY_HELP = (
+    "also compute each frame's marginal covariance of the root (pelvis) position (fixed-lag: "
+    "the window's, as the frame leaves it; per frame: the frame's own): written as "
+    "root_position_cov_m2 (F, 3, 3, world frame, m^2) in poses.npz, root_sigma_cm in "
+    "frames.csv and an \"uncertainty\" section in metrics.json. It costs time per frame "
+    "(fixed-lag about as much again as the solve; metrics.json speed.uncertainty_ms_median) "
+    "and never changes the poses; docs/estimator.md")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from fgposer.estimator.methods import available_methods
     from fgposer.sim.noise import available_noise_profiles
@@ -1020,6 +1044,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "method); docs/exports.md")
     run.add_argument("--unit", choices=("m", "cm", "mm"), default="cm",
                      help="BVH length unit (default cm; Blender: import with Scale 0.01)")
+    run.add_argument("--uncertainty", action="store_true", help=UNCERTAINTY_HELP)
     viewer = run.add_mutually_exclusive_group()
     viewer.add_argument("--spawn", action="store_true",
                         help="open a rerun viewer and stream the timeline to it as it is written")
@@ -1054,6 +1079,8 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("-o", "--output", required=True, metavar="OUT")
     compare.add_argument("--overwrite", action="store_true",
                          help="replace an earlier compare output at OUT (whole)")
+    compare.add_argument("--uncertainty", action="store_true",
+                         help="as for run, for every method")
     viewer = compare.add_mutually_exclusive_group()
     viewer.add_argument("--spawn", action="store_true",
                         help="open a rerun viewer and stream the timeline to it as it is written")

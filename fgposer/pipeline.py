@@ -75,18 +75,21 @@ def estimate_methods(
     heading_axis: str | None = None,
     progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
     on_calibrated: Callable[[Calibration], None] | None = None,
+    uncertainty: bool = False,
 ) -> tuple[list[Estimate], Calibration]:
     """Calibrate once (unless ``calibration`` is given) and run every method on ``rec``.
 
     ``progress(method name)`` gives each run's progress callback; ``on_calibrated`` is told
-    the calibration before the first run (to print it). Returns the estimates, in order, and
+    the calibration before the first run (to print it); ``uncertainty``: each estimate's
+    root covariance too (``Estimate.root_cov``, slower). Returns the estimates, in order, and
     the calibration they share. An interrupt (Ctrl-C, SIGTERM) stops the method being run:
     its estimate is the frames done (``Estimate.partial``) and the later methods are not run.
     """
     estimates = []
     for method in methods:
         estimator = Estimator(rec, method, skeleton, calibration, clock_offset_s,
-                              reference=reference, pose=pose, heading_axis=heading_axis)
+                              reference=reference, pose=pose, heading_axis=heading_axis,
+                              uncertainty=uncertainty)
         if calibration is None and on_calibrated is not None:
             on_calibrated(estimator.calibration)
         calibration = estimator.calibration

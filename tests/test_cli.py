@@ -85,12 +85,18 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     again = run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out))
     assert again.returncode == 2 and "pass --overwrite to replace it" in again.stderr
     assert "calibrated" not in again.stderr
-    assert run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out),
-               "--overwrite").returncode == 0
+    done = run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out),
+               "--overwrite", "--uncertainty")
+    assert done.returncode == 0, done.stderr
     assert (out / "poses_smoothed.csv").is_file()
+    # --uncertainty: the root's covariance and its sigma, and what it cost
+    assert "root position sigma (smoothed" in done.stdout
+    assert "root_sigma_cm" in (out / "frames.csv").read_text().splitlines()[0].split(",")
+    assert "uncertainty_ms_median" in json.loads((out / "metrics.json").read_text())["speed"]
     assert run("run", str(rec), "--method", "full", "--no-rrd", "-o", str(out),
                "--overwrite").returncode == 0
     assert not (out / "poses_smoothed.csv").exists()
+    assert "root_sigma_cm" not in (out / "frames.csv").read_text().splitlines()[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "rec"]  # no staging left
     mine = tmp_path / "mine"
     mine.mkdir()

@@ -10,7 +10,9 @@
 The estimator drives either one frame at a time: ``initial_guess`` -> ``step`` (the frame's
 solution) -> ``smoothed`` (the frames whose smoothed value is final now); ``restart`` starts
 afresh from a pose (the divergence guard), ``window`` gives the frames still in the window
-(their best values so far, at a restart and at the end).
+(their best values so far, at a restart and at the end). ``root_covariance`` gives the
+marginal covariance of the root position of frames just returned (``fgposer run
+--uncertainty``): of the frame's own graph per frame, of the window fixed-lag.
 """
 
 from __future__ import annotations
@@ -29,6 +31,38 @@ from fgposer.factors import Q, X
 # last good frame's after a restart)
 SEED_SIGMA_SCALE = 0.05
 Poses = list[tuple[int, np.ndarray, np.ndarray]]  # (frame, T (4, 4), q (D,)) each
+# what GTSAM raises when a marginal cannot be had: an indeterminate (numerically singular)
+# system (RuntimeError), a key no longer (or never) in the graph (IndexError, ValueError)
+_MARGINAL_ERRORS = (RuntimeError, IndexError, ValueError)
+
+
+def root_position_cov_world(cov6: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The world-frame covariance (..., 3, 3), m², of the root position, from GTSAM's Pose3
+    marginal covariance ``cov6`` (..., 6, 6) in its tangent order [omega, v] (rotation first,
+    body frame) at the pose's rotation ``R`` (..., 3, 3) R_world_pelvis.
+
+    Pose3's retract is T * Exp(xi) (docs/design.md §4): to first order the position moves by
+    R v, so Sigma_world = R Sigma_vv R^T (tests/test_uncertainty.py checks it numerically).
+    """
+    cov6, R = np.asarray(cov6, dtype=float), np.asarray(R, dtype=float)
+    return R @ cov6[..., 3:, 3:] @ np.swapaxes(R, -1, -2)
+
+
+def _marginal_or_nan(marginal, key: int) -> np.ndarray:
+    """``marginal(key)`` (6, 6), or NaN where GTSAM cannot give it (or gives non-finite)."""
+    try:
+        cov = np.asarray(marginal(key), dtype=float)
+    except _MARGINAL_ERRORS:
+        return np.full((6, 6), np.nan)
+    return cov if cov.shape == (6, 6) and np.isfinite(cov).all() else np.full((6, 6), np.nan)
+
+
+def _world_covs(poses: Poses, cov6: list[np.ndarray]) -> np.ndarray:
+    """(n, 3, 3) world-frame root position covariances of ``poses`` from their (6, 6)."""
+    if not poses:
+        return np.zeros((0, 3, 3))
+    R = np.stack([T[:3, :3] for _, T, _ in poses])
+    return root_position_cov_world(np.stack(cov6), R)
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +99,11 @@ class Backend(Protocol):
     def restart(self, f: int, T: np.ndarray, q: np.ndarray) -> FrameSolution | None:
         """Start afresh at frame f from the pose (T, q): a new window seeded on it."""
 
+    def root_covariance(self, poses: Poses) -> np.ndarray:
+        """(n, 3, 3) world-frame marginal covariances, m², of the root position of ``poses``
+        (frames just returned by ``step``/``smoothed``/``window``, before the next ``step``
+        or ``restart``), NaN for a frame whose marginal GTSAM cannot give."""
+
 
 def _prior_noises(method: MethodConfig, scale: float = 1.0):
     p = method.weights.prior
@@ -89,6 +128,7 @@ class PerFrame:
         params.setAbsoluteErrorTol(1e-10)
         params.setlambdaInitial(1e-4)
         self.params = params
+        self._last = None  # (frame, graph, solution) of the last solve, for root_covariance
 
     def initial_guess(self, f: int, history: Poses) -> tuple[np.ndarray, np.ndarray]:
         """The paper's warm start: frame f-1 itself."""
@@ -107,10 +147,12 @@ class PerFrame:
         values = gtsam.Values()
         values.insert(X(f), start)
         values.insert(Q(f), np.asarray(q_init, dtype=float))
+        self._last = None
         if self.method.solver == "lbfgs":
             result = self._lbfgs(f, graph, values)
         else:
             result = gtsam.LevenbergMarquardtOptimizer(graph, values, self.params).optimize()
+        self._last = (f, graph, result)
         return FrameSolution(result.atPose3(X(f)).matrix(), result.atVector(Q(f)), result)
 
     def smoothed(self, f: int, solution: FrameSolution) -> Poses:
@@ -122,7 +164,26 @@ class PerFrame:
 
     def restart(self, f: int, T: np.ndarray, q: np.ndarray) -> FrameSolution | None:
         """Nothing to reset: each frame is solved on its own."""
+        self._last = None
         return None
+
+    def root_covariance(self, poses: Poses) -> np.ndarray:
+        """The last solved frame's marginal (``gtsam.Marginals`` of its own graph, its weak
+        warm-start priors included, linearised at the solution); NaN for any other frame."""
+        last, marginals = self._last, None
+        cov6 = []
+        for g, _, _ in poses:
+            if last is None or last[0] != g:
+                cov6.append(np.full((6, 6), np.nan))
+                continue
+            if marginals is None:
+                try:
+                    marginals = gtsam.Marginals(last[1], last[2])
+                except _MARGINAL_ERRORS:
+                    cov6.append(np.full((6, 6), np.nan))
+                    continue
+            cov6.append(_marginal_or_nan(marginals.marginalCovariance, X(g)))
+        return _world_covs(poses, cov6)
 
     def _lbfgs(self, f: int, graph, values):
         """The paper's quasi-Newton: L-BFGS on the tangent space at the warm start, with the
@@ -256,3 +317,21 @@ class FixedLag:
         self._new_smoother()
         self._seed = (f, T, q)
         return self.step(f, [], T, q)
+
+    def root_covariance(self, poses: Poses) -> np.ndarray:
+        """The window's marginals of frames still in it: iSAM2's ``marginalCovariance`` (of
+        the Bayes tree, i.e. the window's system linearised at iSAM2's linearisation point,
+        the marginal factor of the frames already gone included); for the batch smoother
+        ``gtsam.Marginals`` of its graph at its estimate (slow: every factor relinearised)."""
+        if not poses:
+            return np.zeros((0, 3, 3))
+        if self.method.solver == "batch":
+            try:
+                graph = self.smoother.getFactors()
+                marginal = gtsam.Marginals(graph, self.smoother.calculateEstimate()) \
+                    .marginalCovariance
+            except _MARGINAL_ERRORS:
+                return np.full((len(poses), 3, 3), np.nan)
+        else:
+            marginal = self.smoother.marginalCovariance
+        return _world_covs(poses, [_marginal_or_nan(marginal, X(g)) for g, _, _ in poses])

@@ -55,8 +55,55 @@ def _contact(est: Estimate, rec: Recording, idx: np.ndarray, rate_hz: float) -> 
     return out
 
 
+# the 95 % quantile of chi-square with 3 degrees of freedom: a root position error e whose
+# e^T Sigma^-1 e is below it lies inside the covariance's 95 % ellipsoid
+CHI2_3DOF_95 = 7.814727903251178
+
+
+def root_sigma_cm(root_cov: np.ndarray) -> np.ndarray:
+    """(F,) the root position's standard deviation along its worst direction, cm: the square
+    root of the largest eigenvalue of each (F, 3, 3) covariance (m²); NaN where the
+    covariance is NaN."""
+    root_cov = np.asarray(root_cov, dtype=float)
+    out = np.full(len(root_cov), np.nan)
+    ok = np.isfinite(root_cov).all(axis=(1, 2))
+    if ok.any():
+        sym = 0.5 * (root_cov[ok] + np.swapaxes(root_cov[ok], 1, 2))
+        out[ok] = 100.0 * np.sqrt(np.clip(np.linalg.eigvalsh(sym)[:, -1], 0.0, None))
+    return out
+
+
+def _uncertainty(est: Estimate, rec: Recording) -> dict:
+    """metrics.json's "uncertainty": the root sigma's median and p95 over the frames that
+    have a covariance, and, with the truth, the fraction of those frames whose true root
+    position lies inside the covariance's 95 % ellipsoid and the mean normalised error
+    e^T Sigma^-1 e (a consistent covariance gives 0.95 and 3; less inside and a larger mean
+    say it is too small, more inside and a smaller mean too large)."""
+    sigma = root_sigma_cm(est.root_cov)
+    ok = np.isfinite(sigma)
+    which = "smoothed" if est.T_smoothed is not None else "online"
+    out: dict = {"estimate": which, "frames_with_covariance": int(ok.sum()),
+                 "root_sigma_cm_median": float(np.median(sigma[ok])) if ok.any() else None,
+                 "root_sigma_cm_p95": float(np.percentile(sigma[ok], 95)) if ok.any() else None}
+    if rec.truth is not None and ok.any():
+        T = est.T_smoothed if est.T_smoothed is not None else est.T_online
+        idx = truth_frames(rec, est.t_s)
+        err = (T[:, :3, 3] - rec.truth.T_world_pelvis[idx, :3, 3])[ok]
+        # e^T Sigma^-1 e through the eigenvectors (a singular covariance: outside)
+        w, V = np.linalg.eigh(0.5 * (est.root_cov[ok] + np.swapaxes(est.root_cov[ok], 1, 2)))
+        proj = np.einsum("fij,fi->fj", V, err)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d2 = np.where((w > 0).all(axis=1), (proj**2 / np.where(w > 0, w, 1.0)).sum(1),
+                          np.inf)
+        out["root_inside_95pct"] = float(np.mean(d2 <= CHI2_3DOF_95))
+        # the normalised estimation error squared: 3 on average for a consistent covariance
+        out["root_nees_mean"] = float(np.mean(d2)) if np.isfinite(d2).all() else None
+    return out
+
+
 def metrics(est: Estimate, rec: Recording) -> dict:
-    """The metrics.json document: accuracy online (and smoothed) and speed."""
+    """The metrics.json document: accuracy online (and smoothed), speed and, with
+    ``--uncertainty``, the root's covariance summed up (``"uncertainty"``)."""
     out: dict = {"method": est.method, "frames": int(len(est.t_s)),
                  "partial": est.partial}
     if est.partial:
@@ -82,6 +129,11 @@ def metrics(est: Estimate, rec: Recording) -> dict:
                     "solve_ms_median": float(np.median(est.solve_ms)),
                     "counts": "the whole frame: build, solve, costs, bookkeeping"
                     if est.frame_ms is not None else "build and solve"}
+    if est.uncertainty_ms is not None:  # included in ms_per_frame
+        out["speed"]["uncertainty_ms_median"] = float(np.median(est.uncertainty_ms))
+        out["speed"]["uncertainty_ms_p95"] = float(np.percentile(est.uncertainty_ms, 95))
+    if est.root_cov is not None:
+        out["uncertainty"] = _uncertainty(est, rec)
     return out
 
 
@@ -132,19 +184,27 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
             out / f"poses_{label}.csv", est, T, q)
     for term, cost in est.costs.items():
         arrays[f"cost_{term}"] = cost
+    if est.root_cov is not None:  # (F, 3, 3) m², world frame (docs/estimator.md)
+        arrays["root_position_cov_m2"] = est.root_cov
     save_npz(out / "poses.npz", arrays)
     with (out / "frames.csv").open("w", newline="") as fh:
         writer = csv.writer(fh)
         terms = list(est.costs)
         # "partial": 1 on every row of an interrupted run (the take went on past these)
+        # with --uncertainty, "root_sigma_cm": the root position's sigma along its worst
+        # direction, cm (root_sigma_cm above), empty where there is no covariance
+        sigma = None if est.root_cov is None else root_sigma_cm(est.root_cov)
         writer.writerow(["frame", "t_s", "flags", *FLAG_NAMES.values(), "solve_ms",
-                         *(f"cost_{t}" for t in terms), "partial"])
+                         *(f"cost_{t}" for t in terms),
+                         *(["root_sigma_cm"] if sigma is not None else []), "partial"])
         partial = int(est.partial)
         for f in range(len(est.t_s)):
             bits = [int(bool(est.flags[f] & b)) for b in FLAG_NAMES]
+            extra = [] if sigma is None else \
+                [f"{sigma[f]:.4f}" if np.isfinite(sigma[f]) else ""]
             writer.writerow([f, f"{est.t_s[f]:.6f}", int(est.flags[f]), *bits,
                              f"{est.solve_ms[f]:.3f}",
-                             *(f"{est.costs[t][f]:.6g}" for t in terms), partial])
+                             *(f"{est.costs[t][f]:.6g}" for t in terms), *extra, partial])
     calib = est.calibration
     (out / "calibration.json").write_text(json.dumps({
         "clock_offset_ms": 1e3 * calib.clock_offset_s,

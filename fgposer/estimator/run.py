@@ -52,6 +52,10 @@ class FrameResult:
         diagnostics: what the timeline shows of the frame (``Estimate.diagnostics``).
         smoothed: [(frame, T, q)] final smoothed values (fixed-lag only; a restart also
             settles the frames its window held).
+        root_cov: with ``uncertainty``, frame -> (3, 3) world-frame marginal covariance of
+            the root position, m²: of the frames in ``smoothed`` (fixed-lag), of frame f
+            (per frame; none for a restarted frame); frames GTSAM gave none for are NaN.
+        uncertainty_ms: the wall time spent on ``root_cov`` (None without ``uncertainty``).
     """
 
     f: int
@@ -62,6 +66,8 @@ class FrameResult:
     solve_ms: float
     diagnostics: dict = field(repr=False, default_factory=dict)
     smoothed: Poses = field(repr=False, default_factory=list)
+    root_cov: dict[int, np.ndarray] = field(repr=False, default_factory=dict)
+    uncertainty_ms: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +89,16 @@ class Estimate:
         diagnostics: per frame, what the timeline shows: "biweight/<camera>" (F, K),
             "contact_confidence" and "lower_foot" (F, 2) for the left and right foot.
         measurements: the per-frame measurements the estimate was made from.
+        root_cov: (F, 3, 3) world-frame covariance of the root (pelvis) position, m², from
+            the solver's marginal (``Estimator(..., uncertainty=True)``, else None): of the
+            smoothed frame for fixed-lag (the window's marginal as the frame leaves it), of
+            the online frame per frame; NaN where unavailable (an indeterminate system, a
+            per-frame solution the divergence guard replaced, a frame a restart left without
+            a smoothed value, the last window of an interrupted run). docs/estimator.md,
+            "Uncertainty".
+        uncertainty_ms: (F,) wall time spent computing ``root_cov`` in each frame's step, ms
+            (included in ``frame_ms``; fixed-lag: the covariance of the frame leaving the
+            window then, and the last frame carries the end-of-take window's); None when off.
     """
 
     method: str
@@ -100,6 +116,8 @@ class Estimate:
     measurements: Measurements | None = field(repr=False, default=None)
     frame_ms: np.ndarray | None = field(repr=False, default=None)
     frames_total: int | None = None  # the take's frames; more than len(t_s) when partial
+    root_cov: np.ndarray | None = field(repr=False, default=None)
+    uncertainty_ms: np.ndarray | None = field(repr=False, default=None)
 
     @property
     def partial(self) -> bool:
@@ -117,6 +135,7 @@ class Estimate:
                        q_smoothed=cut(self.q_smoothed), flags=self.flags[:n],
                        costs={k: v[:n] for k, v in self.costs.items()},
                        solve_ms=self.solve_ms[:n], frame_ms=cut(self.frame_ms),
+                       root_cov=cut(self.root_cov), uncertainty_ms=cut(self.uncertainty_ms),
                        diagnostics={k: v[:n] for k, v in self.diagnostics.items()},
                        frames_total=self.frames_total or len(self.t_s))
 
@@ -137,14 +156,17 @@ class Estimator:
     def __init__(self, rec: Recording, method: MethodConfig, skeleton: Skeleton | None = None,
                  calibration: Calibration | None = None, clock_offset_s: float | None = None,
                  reference: str | None = None, pose: str | None = None,
-                 heading_axis: str | None = None):
+                 heading_axis: str | None = None, *, uncertainty: bool = False):
         """``reference``: the sensor on the pelvis that carries the subject's heading
         (default: the recording's ``meta["sensor_reference"]``, else the sensor on the
         pelvis); ``pose`` and ``heading_axis``: see ``calibration.calibrate``. Without a
         ``calibration``, the take is calibrated on its start as live does
-        (``startup.calibrate_causal``)."""
+        (``startup.calibrate_causal``). ``uncertainty``: also compute each frame's marginal
+        covariance of the root position (``Estimate.root_cov``; it costs time per frame and
+        never changes the estimate)."""
         self.rec = rec
         self.method = method
+        self.uncertainty = bool(uncertainty)
         self.skeleton = skeleton or Skeleton.from_height(rec.subject.height_m)
         self.calibration = calibration or calibrate_causal(
             rec, self.skeleton, reference=reference, clock_offset_s=clock_offset_s, pose=pose,
@@ -157,11 +179,13 @@ class Estimator:
     @classmethod
     def from_measurements(cls, method: MethodConfig, skeleton: Skeleton,
                           calibration: Calibration, meas, cameras: dict, dt_s: float,
-                          rec: Recording | None = None) -> Estimator:
+                          rec: Recording | None = None, *,
+                          uncertainty: bool = False) -> Estimator:
         """An estimator over measurements that may still grow (the live estimator appends
-        frames to ``meas`` before each ``step``)."""
+        frames to ``meas`` before each ``step``); ``uncertainty`` as for the constructor."""
         self = cls.__new__(cls)
         self.rec, self.method, self.skeleton = rec, method, skeleton
+        self.uncertainty = bool(uncertainty)
         self.calibration, self.meas, self.cameras, self.dt_s = calibration, meas, cameras, dt_s
         return self
 
@@ -221,19 +245,36 @@ class Estimator:
                 len(self.cost_history) > 30
                 and total > MAX_COST_RATIO * max(MIN_COST_SCALE, np.median(self.cost_history)))
         smoothed: Poses = []
+        root_cov: dict[int, np.ndarray] = {}
+        uncertainty_s = 0.0
         if diverged:
             # restart from the last good frame: its estimate becomes this frame's start
             flags |= Flag.RESTARTED
             T_f, q_f = self.last_good
             smoothed = self.backend.window(before=f)  # the old window's frames, as they are
+            if self.uncertainty and method.temporal:  # from the old window, before it goes
+                tic = time.perf_counter()
+                root_cov.update(zip([g for g, _, _ in smoothed],
+                                    self.root_covariance(smoothed), strict=True))
+                uncertainty_s += time.perf_counter() - tic
             solution = self.backend.restart(f, T_f, q_f)
             self.window_start = f
             self.history = []
         else:
             self.cost_history.append(total)
             self.last_good, self.f_good = (T_f, q_f), f
+        settled: Poses = []
         if solution is not None:
-            smoothed += self.backend.smoothed(f, solution)
+            settled = self.backend.smoothed(f, solution)
+            smoothed += settled
+        if self.uncertainty:
+            tic = time.perf_counter()
+            # fixed-lag: the frame leaving the window; per frame: this frame, unless the
+            # guard replaced its solution with the last good frame's
+            mine = settled if method.temporal else ([] if diverged else [(f, T_f, q_f)])
+            root_cov.update(zip([g for g, _, _ in mine], self.root_covariance(mine),
+                                strict=True))
+            uncertainty_s += time.perf_counter() - tic
         # frames that left the window leave the forward-kinematics cache too
         if f - method.lag - 2 >= self.window_start:
             self.cache.forget(f - method.lag - 2)
@@ -242,11 +283,19 @@ class Estimator:
                                        self.cameras, meas.layout, q_f)
         self.solution = solution
         self.f = f + 1
-        return FrameResult(f, T_f, q_f, int(flags), costs, solve_ms, diag, smoothed)
+        return FrameResult(f, T_f, q_f, int(flags), costs, solve_ms, diag, smoothed, root_cov,
+                           1e3 * uncertainty_s if self.uncertainty else None)
 
     def finish(self) -> Poses:
         """At the end of the take: the window's frames, as smooth as they get."""
         return self.backend.window(self.solution) if self.solution is not None else []
+
+    def root_covariance(self, poses: Poses) -> np.ndarray:
+        """(n, 3, 3) world-frame marginal covariances of the root position, m², of frames
+        the last ``step`` or ``finish`` just returned (call it before the next ``step``: a
+        frame that has left the window has no marginal to give), each at its pose's
+        rotation; NaN where the solver cannot give one (an indeterminate system)."""
+        return self.backend.root_covariance(poses)
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> Estimate:
         """The whole take, frame by frame (``step``), into an Estimate."""
@@ -259,6 +308,8 @@ class Estimator:
         costs = {t: np.zeros(F) for t in registry.names()}
         solve_ms, frame_ms = np.zeros(F), np.zeros(F)
         diagnostics: dict[str, np.ndarray] = {}
+        root_cov = np.full((F, 3, 3), np.nan) if self.uncertainty else None
+        uncertainty_ms = np.zeros(F) if self.uncertainty else None
 
         def settle(poses: Poses) -> None:
             for g, T, q in poses:
@@ -279,6 +330,10 @@ class Estimator:
                     diagnostics[key][r.f] = value
                 if method.temporal:
                     settle(r.smoothed)
+                if root_cov is not None:
+                    for g, cov in r.root_cov.items():
+                        root_cov[g] = cov
+                    uncertainty_ms[r.f] = r.uncertainty_ms
                 frame_ms[r.f] = 1e3 * (time.perf_counter() - start)
                 done = r.f + 1
                 if progress is not None:
@@ -289,12 +344,19 @@ class Estimator:
         partial = done < F
         if method.temporal:
             if not partial:
-                settle(self.finish())
+                last = self.finish()
+                settle(last)
+                if root_cov is not None and last:
+                    tic = time.perf_counter()
+                    root_cov[[g for g, _, _ in last]] = self.root_covariance(last)
+                    spent = 1e3 * (time.perf_counter() - tic)  # on the last frame's account
+                    uncertainty_ms[done - 1] += spent
+                    frame_ms[done - 1] += spent
             # frames a restart (or the interrupt) left without a smoothed value keep the
             # online one
             missing = T_sm[:, 3, 3] == 0.0
             T_sm[missing], q_sm[missing] = T_on[missing], q_on[missing]
         est = Estimate(method.name, meas.t_s, T_on, q_on, T_sm, q_sm, flags, costs,
                        solve_ms, self.calibration, skel, diagnostics, meas, frame_ms,
-                       frames_total=F)
+                       frames_total=F, root_cov=root_cov, uncertainty_ms=uncertainty_ms)
         return est.first(done) if partial else est

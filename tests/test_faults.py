@@ -331,20 +331,20 @@ def test_outlier_burst_is_down_weighted_and_does_not_move_fixed_lag():
     assert peak <= peak_base + 3.0  # measured: 16.4 against 17.2 cm undisturbed
 
 
-def test_clock_step_goes_unflagged_and_fixed_lag_stays_bounded():
-    run, base, _, peak, peak_base = _scored("clock_step")
+def test_clock_step_is_found_re_timed_and_flagged_and_fixed_lag_recovers():
+    run, base, recovery, peak, peak_base = _scored("clock_step")
     start, _ = _window("clock_step")
-    # the offline estimator has no clock-step detection (the live one flags steps > 0.5 s)
-    assert not (run.flags & (Flag.CLOCK_STEP | Flag.RESTARTED)).any()
-    after = run.t_s >= start + 0.1 - 1e-9  # every frame kept, re-stamped from the step on
+    # the stamps and the feet's motion find the step (fgposer.estimator.clock_steps): the
+    # frames after it are re-timed onto the undisturbed ones, and the first carries the flag
+    flagged = np.flatnonzero(run.flags & Flag.CLOCK_STEP)
     n_before = int((run.t_s < start).sum())
-    np.testing.assert_allclose(run.t_s[after][:5] - 0.1,
-                               estimated(None).t_s[n_before:n_before + 5], atol=1e-9)
-    # the step stays: the detections lag the IMUs by 0.1 s (12 cm at 1.2 m/s) from then on,
-    # and the error stays above the undisturbed run's instead of recovering
-    excess = run.error_cm[after] - base.error_cm[after]
-    assert peak <= peak_base + 8.0  # measured: 11.5 against 10.5 cm undisturbed
-    assert 0.0 < excess.mean() <= 6.0  # measured: 1.6 cm
+    np.testing.assert_array_equal(flagged, [n_before])
+    undisturbed = estimated(None).t_s
+    np.testing.assert_allclose(run.t_s[n_before:n_before + 5],
+                               undisturbed[n_before:n_before + 5], atol=1e-9)
+    assert not (run.flags & Flag.RESTARTED).any()
+    assert recovery <= 0.5  # measured: 0.0 s (before re-timing: never, 1.6 cm above for good)
+    assert peak <= peak_base + 2.0
 
 
 def test_camera_blind_is_flagged_and_fixed_lag_comes_back():

@@ -13,6 +13,7 @@ import numpy as np
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.estimator.backends import Backend, FixedLag, FrameSolution, PerFrame, Poses
 from fgposer.estimator.calibration import Calibration
+from fgposer.estimator.clock_steps import find_clock_steps, retime
 from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import Measurements, build_measurements
 from fgposer.estimator.methods import MethodConfig
@@ -164,14 +165,30 @@ class Estimator:
         (``startup.calibrate_causal``). ``uncertainty``: also compute each frame's marginal
         covariance of the root position (``Estimate.root_cov``; it costs time per frame and
         never changes the estimate)."""
-        self.rec = rec
         self.method = method
         self.uncertainty = bool(uncertainty)
         self.skeleton = skeleton or Skeleton.from_height(rec.subject.height_m)
         self.calibration = calibration or calibrate_causal(
             rec, self.skeleton, reference=reference, clock_offset_s=clock_offset_s, pose=pose,
             heading_axis=heading_axis)
+        # a camera clock that steps partway through: found from its stamps and the feet's
+        # motion, its later frames re-timed, and the step said and flagged (clock_steps.py)
+        steps = find_clock_steps(rec, self.calibration)
+        if steps:
+            rec = retime(rec, steps)
+            report = dict(self.calibration.report)
+            report["clock_steps"] = [
+                {"camera": s.camera, "at_s": s.at_s, "step_ms": 1e3 * s.step_s,
+                 "lag_before_ms": 1e3 * s.lag_before_s, "lag_after_ms": 1e3 * s.lag_after_s,
+                 "correlation": s.correlation} for s in steps]
+            report["warnings"] = list(report.get("warnings", [])) + [s.describe()
+                                                                     for s in steps]
+            self.calibration = replace(self.calibration, report=report)
+        self.rec = rec
         self.meas: Measurements = build_measurements(rec, self.skeleton, self.calibration)
+        # the first frame (re-timed) after each step carries CLOCK_STEP
+        self._clock_step_frames = {int(np.searchsorted(self.meas.t_s, s.at_s - s.step_s - 1e-9))
+                                   for s in steps}
         self.cameras = {name: rec.cameras[name] for name in self.meas.keypoints}
         t = self.meas.t_s
         self.dt_s = sample_period(t, fallback=1.0 / 60.0)
@@ -187,6 +204,7 @@ class Estimator:
         self.rec, self.method, self.skeleton = rec, method, skeleton
         self.uncertainty = bool(uncertainty)
         self.calibration, self.meas, self.cameras, self.dt_s = calibration, meas, cameras, dt_s
+        self._clock_step_frames = set()  # live finds its clock steps from the arrivals
         return self
 
     # ------------------------------------------------------------------ stepwise
@@ -225,6 +243,8 @@ class Estimator:
         diag: dict = {}
         factors, flags = frame_factors(self.cache, f, meas, method, self.cameras, self.prev,
                                        self.window_start, self.dt_s, diag)
+        if f in self._clock_step_frames:
+            flags |= Flag.CLOCK_STEP
         T_init, q_init = self.backend.initial_guess(f, self.history)
         try:
             solution = self.backend.step(f, [x for t in factors for x in factors[t]],

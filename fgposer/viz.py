@@ -98,6 +98,10 @@ def _darker(color, factor: float = 0.6) -> tuple[int, int, int]:
     return tuple(int(factor * c) for c in color)
 
 
+def _lighter(color, share: float = 0.5) -> tuple[int, int, int]:
+    return tuple(int(c + share * (255 - c)) for c in color)
+
+
 def _indexes(frames: np.ndarray, t_s: np.ndarray):
     return [rr.TimeColumn("frame", sequence=frames), rr.TimeColumn("time", duration=t_s)]
 
@@ -327,7 +331,9 @@ def _log_root_uncertainty(stream, est: Estimate, frames: np.ndarray, color) -> N
                         columns=rr.Ellipsoids3D.columns(
                             centers=T[sel, :3, 3], half_sizes=2.0 * np.sqrt(evals[sel]),
                             quaternions=quats,
-                            colors=np.tile(np.array([*color, 90], np.uint8), (len(sel), 1)),
+                            colors=np.tile(np.array([*_lighter(color), 220], np.uint8),
+                                           (len(sel), 1)),
+                            line_radii=np.full(len(sel), rr.Radius.ui_points(1.0), np.float32),
                         ).partition([1] * len(sel)))
 
 
@@ -576,7 +582,7 @@ def _log_flags(stream, est: Estimate, color, offset: float = 0.0) -> None:
     for first, last, label in flag_episodes(est.flags):
         stream.set_time("frame", sequence=first)
         stream.set_time("time", duration=float(t_s[first]))
-        stream.log(f"log/{name}", rr.TextLog(_episode_text(first, last, label, t_s),
+        stream.log(f"log/{name}", rr.TextLog(f"{name}: {_episode_text(first, last, label, t_s)}",
                                              level=rr.TextLogLevel.WARN))
     for lane, (bit, label) in enumerate(_flag_bits(), 1):
         on = (np.asarray(est.flags) & bit) != 0
@@ -1012,7 +1018,7 @@ class TimelineStream:
                 self._since[bit] = (frame, t_s)
                 s.set_time("frame", sequence=frame)
                 s.set_time("time", duration=t_s)
-                s.log(f"log/{name}", rr.TextLog(f"frame {frame} ({t_s:.2f} s): {label} on",
+                s.log(f"log/{name}", rr.TextLog(f"{name}: frame {frame} ({t_s:.2f} s): {label} on",
                                                 level=rr.TextLogLevel.WARN))
                 path = f"plots/flags/{name}/{label}"
                 if path not in self._styled:
@@ -1034,7 +1040,8 @@ class TimelineStream:
         text = (f"frame {first} ({t_first:.2f} s): {label}" if first == last else
                 f"frames {first}-{last} ({t_first:.2f}-{t_last:.2f} s, {last - first + 1} "
                 f"frames): {label}")
-        s.log(f"log/{self.method}", rr.TextLog(text, level=rr.TextLogLevel.WARN))
+        s.log(f"log/{self.method}", rr.TextLog(f"{self.method}: {text}",
+                                               level=rr.TextLogLevel.WARN))
 
     def log_smoothed(self, frame: int, T: np.ndarray, q: np.ndarray,
                      t_s: float | None = None) -> None:

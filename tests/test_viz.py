@@ -161,9 +161,10 @@ def test_flags_are_one_row_per_episode_and_a_lane_each(estimates, tmp_path):
     rows, _, _, columns = read(path)
     texts = columns["/log/fixed-lag"]["TextLog:text"]
     assert len(texts) == 4
-    assert texts[0][0].startswith("frames 91-140 (") and texts[0][0].endswith(
+    assert texts[0][0].startswith("fixed-lag: frames 91-140 (") and texts[0][0].endswith(
         "50 frames): no_keypoints")
-    assert texts[3][0].startswith("frame 250 (") and texts[3][0].endswith("restarted")
+    assert texts[3][0].startswith("fixed-lag: frame 250 (") and texts[3][0].endswith(
+        "restarted")
     assert rows["/plots/flags/fixed-lag/no_keypoints"] == 50 + 3
     assert rows["/plots/flags/fixed-lag/sensor_missing"] == 5
 
@@ -263,3 +264,68 @@ def test_a_missing_video_is_a_warning_not_a_failure(estimates, tmp_path):
                                   _with_video(rec, tmp_path / "gone.mp4"), [fixed])
     rows, _, static, _ = read(path)
     assert "/world/cam0/video" not in static and rows["/world/cam0/fixed-lag/detections"]
+
+
+def test_the_root_uncertainty_is_an_ellipsoid_and_a_plot(estimates, tmp_path):
+    rec, (full, fixed) = estimates
+    F = len(fixed.t_s)
+    sigmas = np.array([0.01, 0.02, 0.05])  # m, along a turned frame
+    c, s = np.cos(0.3), np.sin(0.3)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    cov = np.tile(R @ np.diag(sigmas ** 2) @ R.T, (F, 1, 1))
+    cov[5] = np.nan  # a frame without a covariance: no ellipsoid, no point
+    path = viz.write_timeline(tmp_path / "timeline.rrd", rec,
+                              [replace(fixed, root_cov=cov, uncertainty_ms=np.ones(F))])
+    rows, _, _, columns = read(path)
+    assert rows["/world/fixed-lag/root_uncertainty"] == rows["/plots/root_sigma_cm/fixed-lag"] \
+        == F - 1
+    half = np.array(columns["/world/fixed-lag/root_uncertainty"]["Ellipsoids3D:half_sizes"][0])
+    np.testing.assert_allclose(np.sort(half.ravel()), 2 * sigmas, rtol=1e-5)  # 2 sigma
+    centre = np.array(columns["/world/fixed-lag/root_uncertainty"]["Ellipsoids3D:centers"][0])
+    np.testing.assert_allclose(centre.ravel(), fixed.T_smoothed[0, :3, 3], atol=1e-5)
+    sigma_cm = np.array(columns["/plots/root_sigma_cm/fixed-lag"]["Scalars:scalars"],
+                        dtype=float).ravel()
+    np.testing.assert_allclose(sigma_cm, 100 * sigmas.max(), rtol=1e-6)
+    views = read_blueprint(path)
+    assert any(v["origin"] == "/plots/root_sigma_cm" for v in views.values())
+
+
+def _write_video(path: Path, width: int, height: int, frames: int, fps: float = 60.0):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (width, height))
+    for k in range(frames):
+        writer.write(np.full((height, width, 3), 4 * k % 256, np.uint8))
+    writer.release()
+
+
+def test_import_records_the_video_beside_the_json(estimates, tmp_path):
+    """Pose2Sim's layout: <trial>/pose/<cam>_json/ from <trial>/videos/<cam>.avi."""
+    from fgposer.io.importer import Source, read_keypoint_source
+    from fgposer.io.openpose import write_openpose_json
+
+    rec, _ = estimates
+    cam = rec.cameras["cam0"]
+    (tmp_path / "videos").mkdir()
+    video = tmp_path / "videos" / "cam01.avi"
+    _write_video(video, 64, 48, 10)
+    track = rec.keypoints["cam0"]
+    short = replace(track, t_s=track.t_s[:10], uv_px=track.uv_px[:10], conf=track.conf[:10])
+    write_openpose_json(short, tmp_path / "pose" / "cam01_json", "cam01", fps=60.0)
+    got = read_keypoint_source(Source("openpose", tmp_path / "pose" / "cam01_json", "cam0"),
+                               {"cam0": cam}, tmp_path / "calib.toml", None, None)
+    assert Path(got.track.video) == video.resolve() and got.track.video_offset_s == 0.0
+
+
+def test_detect_records_its_video(tmp_path):
+    from fgposer.body import LAYOUTS
+    from fgposer.detect import detect_video
+
+    class Still:
+        layout = LAYOUTS["coco17"]
+
+        def detect(self, frame):
+            return np.full((17, 2), 10.0), np.full(17, 0.9)
+
+    video = tmp_path / "take.avi"
+    _write_video(video, 64, 48, 5)
+    track = detect_video(video, Still())
+    assert Path(track.video) == video.resolve() and len(track.t_s) == 5

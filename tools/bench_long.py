@@ -2,6 +2,7 @@
 memory growth beyond the output arrays.
 
     .venv/bin/python tools/bench_long.py [--minutes 30] [--method fixed-lag] [--seed 1]
+        [--write DIR]
 
 A procedural walk of ``--minutes`` (13 IMUs, one camera, realistic noise) is calibrated, then
 estimated frame by frame by ``Estimator.run``. Every frame's wall time and process CPU time
@@ -44,6 +45,21 @@ def rss_mb() -> float:
     return float("nan")
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident memory since start or the last ``reset_peak`` (VmHWM)."""
+    with open("/proc/self/status", encoding="ascii") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def reset_peak() -> None:
+    """Reset VmHWM to the current RSS (Linux: ``5`` to /proc/self/clear_refs)."""
+    with open("/proc/self/clear_refs", "w", encoding="ascii") as fh:
+        fh.write("5")
+
+
 def estimate_bytes(est) -> int:
     """The bytes of an Estimate's per-frame arrays (what the take's length grows)."""
     arrays = [est.t_s, est.T_online, est.q_online, est.T_smoothed, est.q_smoothed, est.flags,
@@ -56,6 +72,9 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=30.0)
     parser.add_argument("--method", default="fixed-lag")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--write", default=None, metavar="DIR",
+                        help="then write the outputs (poses, frames.csv, metrics, the timeline) "
+                             "to DIR and report the memory peak while writing")
     args = parser.parse_args()
     start = time.perf_counter()
     motion = make_walk(WalkParams(duration_s=60.0 * args.minutes))
@@ -99,6 +118,22 @@ def main() -> None:
           f"{grown:.0f} MB: {growth - grown:+.0f} MB beyond them (target <= 50)")
     print(f"  real time: {1e3 / motion.rate_hz:.1f} ms per frame; the take's median "
           f"{1e3 * np.median(wall):.2f} ms, p95 {1e3 * np.percentile(wall, 95):.2f} ms")
+    if args.write:
+        from fgposer.estimator.results import write_estimate
+        from fgposer.viz import write_timeline
+
+        reset_peak()
+        before = rss_mb()
+        t0 = time.perf_counter()
+        write_estimate(est, sim.recording, args.write)
+        after_files = peak_rss_mb()
+        write_timeline(f"{args.write}/timeline.rrd", sim.recording, [est])
+        peak = peak_rss_mb()
+        print(f"  writing the outputs to {args.write} ({time.perf_counter() - t0:.0f} s): "
+              f"{before:.0f} MB before, peak {after_files:.0f} MB for the files and "
+              f"{peak:.0f} MB with the timeline: +{peak - before:.0f} MB over the "
+              f"{estimate_bytes(est) / MB:.0f} MB of the estimate's arrays (the target: no "
+              f"peak that doubles memory)")
 
 
 if __name__ == "__main__":

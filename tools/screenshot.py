@@ -35,6 +35,9 @@ VULKAN_ICDS = ("/usr/share/vulkan/icd.d/lvp_icd.*.json", "/usr/share/vulkan/icd.
 PACKAGES = "xvfb mesa-vulkan-drivers (and ffmpeg for H.264 videos)"
 LOAD_TIMEOUT_S = 120.0
 SETTLE_S = 3.0  # after the time cursor moves: the views redraw, a video frame decodes
+# the viewer's start-up notices (its gRPC port, software rendering, a container) float over
+# the views for some seconds: the screenshot waits for them to go
+NOTICES_S = 14.0
 
 
 class ScreenshotError(Exception):
@@ -117,6 +120,7 @@ def screenshot(rrd: Path, out: Path, *, time_s: float | None = None, frame: int 
             if shutil.which("xdotool"):  # the pointer off the views (no hover tooltips)
                 subprocess.run(["xdotool", "mousemove", "1100", "12"], check=False,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            started = time.monotonic()
             client.open(str(rrd))
             deadline = time.monotonic() + LOAD_TIMEOUT_S
             while client.get_state().loading and time.monotonic() < deadline:
@@ -125,7 +129,7 @@ def screenshot(rrd: Path, out: Path, *, time_s: float | None = None, frame: int 
                 client.set_time("frame", sequence=int(frame), play_state="paused")
             elif time_s is not None:
                 client.set_time(timeline, duration=float(time_s), play_state="paused")
-            time.sleep(SETTLE_S)
+            time.sleep(max(SETTLE_S, NOTICES_S - (time.monotonic() - started)))
             view_id = _view_id(client, view) if view else None
             client.save_screenshot(str(out), view_id)
         finally:

@@ -4,7 +4,9 @@
     .venv/bin/python tools/timeline_figures.py -o timeline-figures [--figures docs/figures]
 
 1. **The demo** (``fgposer demo``: the 60 s procedural walk, seed 0, realistic noise;
-   imu-only, full and fixed-lag): the whole window at 20.0 s, and the 3D view alone.
+   imu-only, full and fixed-lag): the whole window at 20.0 s, and the 3D view alone; and
+   ``fgposer run`` of its recording with fixed-lag and ``--uncertainty``: the 3D view with the
+   root's 2-sigma ellipsoid.
 2. **A real video**: the Pose2Sim demo's balancing trial, camera 1
    (``../shared/data/pose2sim``), through ``fgposer detect`` (MoveNet Lightning, the
    session's Qualisys calibration of cam_01). No IMU was worn in that trial, so the IMUs are
@@ -61,8 +63,15 @@ def demo_figures(out: Path, figures: Path) -> list[Path]:
     if not (demo / "timeline.rrd").is_file():
         _run([*FGPOSER, "demo", "-o", str(demo)])
     rrd = demo / "timeline.rrd"
-    return [screenshot(rrd, figures / "timeline_demo.png", time_s=20.0),
-            screenshot(rrd, figures / "timeline_demo_3d.png", time_s=20.0, view="3D")]
+    shots = [screenshot(rrd, figures / "timeline_demo.png", time_s=20.0),
+             screenshot(rrd, figures / "timeline_demo_3d.png", time_s=20.0, view="3D")]
+    uncertain = out / "demo-uncertainty"
+    if not (uncertain / "timeline.rrd").is_file():
+        _run([*FGPOSER, "run", str(demo / "recording"), "--method", "fixed-lag",
+              "--uncertainty", "-o", str(uncertain), "--overwrite"])
+    shots.append(screenshot(uncertain / "timeline.rrd", figures / "timeline_uncertainty.png",
+                            time_s=20.0, view="3D"))
+    return shots
 
 
 def real_video_figures(out: Path, figures: Path) -> list[Path]:

@@ -15,7 +15,9 @@ class Flag(enum.IntFlag):
     RESTARTED = 8  # the divergence guard restarted the estimator at this frame
     REACQUIRED = 16  # the biweight rejected most detections, so they were all taken back
     LATE_DATA = 32  # live: a sample arrived out of order and was dropped before this frame
-    CLOCK_STEP = 64  # live: a source's clock jumped against the others' and was re-timed
+    # a source's clock jumped against the others' and was re-timed: live from the arrivals,
+    # offline a camera's from its stamps and the feet's motion (estimator/clock_steps.py)
+    CLOCK_STEP = 64
 
 
 # the names as frames.csv and the timeline write them, in bit order

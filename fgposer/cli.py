@@ -8,6 +8,7 @@ import os
 import platform
 import signal
 import sys
+import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -1329,6 +1330,20 @@ _PATH_ERRORS = (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirec
                 PermissionError)
 
 
+def _one_line_warning(command: str, default):
+    """``warnings.showwarning`` for the CLI: fgposer's own warnings as one line each
+    ("fgposer run: warning: ..."), other libraries' as Python shows them."""
+    package = str(Path(__file__).resolve().parent)
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if str(Path(filename).resolve()).startswith(package):
+            print(f"fgposer {command}: warning: {message}", file=file or sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run a command. A user's mistake (``FgposerError``, a path that is missing, taken or
     not writable) is one line on stderr and exit code 2; Ctrl-C is one line and 130 (outputs
@@ -1338,6 +1353,8 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     previous = signal.signal(signal.SIGTERM, _terminate)
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning(args.command, shown)
     try:
         return args.func(args)
     except (FgposerError, *_PATH_ERRORS) as err:
@@ -1361,6 +1378,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         signal.signal(signal.SIGTERM, previous)
+        warnings.showwarning = shown
 
 
 class Terminated(KeyboardInterrupt):

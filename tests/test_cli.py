@@ -159,3 +159,18 @@ def test_info_piped_to_head_is_not_an_error():
     done = subprocess.run(f"{sys.executable} -m fgposer info | head -1", shell=True,
                           capture_output=True, text=True, timeout=120)
     assert done.stdout.startswith("fgposer ") and "Traceback" not in done.stderr
+
+
+def test_fgposer_warnings_are_one_line_and_others_are_left_alone(capsys):
+    import warnings
+
+    from fgposer import cli, viz
+
+    calls = []
+    show = cli._one_line_warning("run", lambda *a: calls.append(a))
+    show(RuntimeWarning("camera cam0: its video x.mp4 is not there"), RuntimeWarning,
+         viz.__file__, 1)
+    assert capsys.readouterr().err == ("fgposer run: warning: camera cam0: its video x.mp4 is "
+                                       "not there\n")
+    show(UserWarning("numpy's"), UserWarning, warnings.__file__, 1)
+    assert len(calls) == 1  # Python's own display, as it was

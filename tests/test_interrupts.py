@@ -85,13 +85,21 @@ def long_take(tmp_path_factory):
     return save_simulation(sim, tmp_path_factory.mktemp("long") / "rec")
 
 
+def _default_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_the_command_line_writes_a_partial_output_on_a_signal(long_take, signum, tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "fgposer", "run", str(long_take),
                              "--method", "full", "--no-rrd", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            # as a shell starts it: a pytest-xdist worker may ignore SIGINT,
+                            # and a child inherits that (Python then keeps it ignored)
+                            preexec_fn=_default_signals)
     _wait_for(proc, "calibrated")
     time.sleep(3.0)  # some frames into the estimate
     proc.send_signal(signum)

@@ -36,22 +36,23 @@ from fgposer.sim.walk import WalkParams, make_walk  # noqa: E402
 MB = 1024.0 * 1024.0
 
 
-def rss_mb() -> float:
-    """This process's resident memory, MB (Linux /proc)."""
+def _status_mb(field: str) -> float:
+    """A memory figure of this process from /proc/self/status (Linux), MB."""
     with open("/proc/self/status", encoding="ascii") as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{field}:"):
                 return float(line.split()[1]) / 1024.0
     return float("nan")
+
+
+def rss_mb() -> float:
+    """This process's resident memory, MB."""
+    return _status_mb("VmRSS")
 
 
 def peak_rss_mb() -> float:
-    """This process's peak resident memory since start or the last ``reset_peak`` (VmHWM)."""
-    with open("/proc/self/status", encoding="ascii") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024.0
-    return float("nan")
+    """This process's peak resident memory since start or the last ``reset_peak``, MB."""
+    return _status_mb("VmHWM")
 
 
 def reset_peak() -> None:

@@ -373,6 +373,28 @@ class Metrics:
         return {k: float(getattr(self, k)) for k in keys}
 
 
+FK_CHUNK_FRAMES = 4096  # forward kinematics in blocks: a long take's scoring stays small
+
+
+def _scored_points(skeleton: Skeleton, T: np.ndarray, q: np.ndarray, joints: np.ndarray,
+                   bones: np.ndarray):
+    """What the scores read of a motion (F frames), by forward kinematics in blocks of
+    ``FK_CHUNK_FRAMES`` (the whole pose of every frame at once is ~3 kB a frame): the scored
+    joints' positions (F, len(joints), 3) m, the scored bones' orientations
+    (F, len(bones), 3, 3), and each foot's sole points {"l", "r": (F, 3, 3)} m."""
+    F = len(T)
+    p = np.empty((F, len(joints), 3))
+    R = np.empty((F, len(bones), 3, 3))
+    soles = {side: np.empty((F, 3, 3)) for side in ("l", "r")}
+    for a in range(0, F, FK_CHUNK_FRAMES):
+        b = min(a + FK_CHUNK_FRAMES, F)
+        pose = forward_kinematics(skeleton, T[a:b], q[a:b])
+        p[a:b], R[a:b] = pose.p_world_joint[:, joints], pose.R_world_joint[:, bones]
+        for side, out in soles.items():
+            out[a:b] = pose.points_world(*skeleton.sole_points(side))
+    return p, R, soles
+
+
 def evaluate(
     skeleton: Skeleton,
     T_est: np.ndarray,
@@ -408,21 +430,17 @@ def evaluate(
     # metric reads them
     T_est = np.where(valid[:, None, None], T_est, T_true)
     q_est = np.where(valid[:, None], q_est, q_true)
-    pose_est = forward_kinematics(skeleton, T_est, q_est)
-    pose_true = forward_kinematics(skeleton, T_true, q_true)
-
     joints = eval_joint_indices(skeleton)
     bones = np.array([skeleton.joint_index(s) for s in imu_segments], dtype=int)
     if len(bones) == 0:
         raise FgposerError("imu_segments: expected at least one bone")
-    p_est, p_true = pose_est.p_world_joint[:, joints], pose_true.p_world_joint[:, joints]
-    R_est, R_true = pose_est.R_world_joint[:, bones], pose_true.R_world_joint[:, bones]
+    p_est, R_est, soles_est = _scored_points(skeleton, T_est, q_est, joints, bones)
+    p_true, R_true, soles_true = _scored_points(skeleton, T_true, q_true, joints, bones)
     bone_errors = orientation_errors_deg(R_est[valid], R_true[valid]).mean(axis=0)
 
     steps_est, steps_true, phases = [], [], []
     for side in ("l", "r"):
-        sole = skeleton.sole_points(side)
-        sole_est, sole_true = pose_est.points_world(*sole), pose_true.points_world(*sole)
+        sole_est, sole_true = soles_est[side], soles_true[side]
         contact = contacts_from_truth(sole_true, rate_hz)
         point = lowest_sole_point(sole_true)
         steps_est.append(foot_slide_steps_cm(sole_est, contact, point, valid))

@@ -395,3 +395,26 @@ def test_truth_contacts_of_real_walks_keep_a_foot_down(bvh_dir, clip):
         *motion.skeleton.sole_points(side)), 60.0) for side in ("l", "r")], -1)
     assert (~contact.any(axis=1)).mean() < 0.05
     assert np.all((contact.mean(axis=0) > 0.55) & (contact.mean(axis=0) < 0.8))
+
+
+def test_scores_in_blocks_of_frames_equal_the_whole_take_at_once(skel, monkeypatch):
+    """evaluate runs forward kinematics in blocks (a long take's memory stays small); the
+    scores are exactly those of one block."""
+    import fgposer.metrics as metrics_module
+    from fgposer.sim.walk import WalkParams, make_walk
+
+    walk = make_walk(WalkParams(duration_s=6.0))
+    rng = np.random.default_rng(0)
+    T_est = walk.T_world_pelvis.copy()
+    T_est[:, :3, 3] += rng.normal(0.0, 0.02, (len(T_est), 3))
+    q_est = walk.q + rng.normal(0.0, 0.03, walk.q.shape)
+    args = (walk.skeleton, T_est, q_est, walk.T_world_pelvis, walk.q,
+            ["pelvis", "l_knee", "r_ankle"], walk.rate_hz)
+    monkeypatch.setattr(metrics_module, "FK_CHUNK_FRAMES", 10**9)
+    whole = metrics_module.evaluate(*args)
+    monkeypatch.setattr(metrics_module, "FK_CHUNK_FRAMES", 37)
+    blocks = metrics_module.evaluate(*args)
+    for key in ("global_mpjpe_cm", "root_aligned_mpjpe_cm", "orientation_error_deg",
+                "jitter_m_s3", "foot_skate_cm", "foot_slide_per_phase_cm"):
+        assert getattr(blocks, key) == getattr(whole, key), key
+    np.testing.assert_array_equal(blocks.per_frame_mpjpe_cm, whole.per_frame_mpjpe_cm)

@@ -51,6 +51,8 @@ from fgposer.errors import FgposerError
 from fgposer.estimator.problem import FLAG_NAMES
 from fgposer.estimator.results import truth_frames
 from fgposer.estimator.run import Estimate, FrameResult
+from fgposer.factors import registry
+from fgposer.geometry import matrix_to_quat_wxyz
 from fgposer.metrics import per_frame_mpjpe_cm
 from fgposer.recording import KeypointTrack, Recording
 
@@ -90,8 +92,8 @@ def method_colors(methods: list[str]) -> dict[str, tuple[int, int, int]]:
     return {m: COLORS[m] if m in COLORS else next(spare) for m in methods}
 
 
-def _color(name: str, colors: dict | None = None) -> tuple[int, int, int]:
-    return (colors or {}).get(name) or COLORS.get(name, SPARE_COLORS[0])
+def _color(name: str) -> tuple[int, int, int]:
+    return COLORS.get(name, SPARE_COLORS[0])
 
 
 def _darker(color, factor: float = 0.6) -> tuple[int, int, int]:
@@ -198,14 +200,14 @@ def _pelvis(stream, path: str, p: np.ndarray, t_s: np.ndarray, color,
         colors=np.tile(np.array(color, np.uint8), (len(p), 1))).partition([1] * len(p)))
 
 
-def _log_skeletons(stream, est: Estimate, pose, color) -> None:
-    """The online skeleton and its pelvis, and the smoothed one (darker) when there is one."""
+def _log_skeletons(stream, est: Estimate, pose, smooth, color) -> None:
+    """The online skeleton and its pelvis, and the smoothed one (darker, ``smooth``: its
+    forward kinematics) when there is one."""
     name, skel, t_s = est.method, est.skeleton, est.t_s
     _skeleton(stream, f"world/{name}/skeleton", skel, pose.p_world_joint, t_s, color,
               BONE_RADIUS_M["online"], joint_path=f"world/{name}/joints")
     _pelvis(stream, f"world/{name}/pelvis", pose.p_world_joint[:, 0], t_s, color)
-    if est.T_smoothed is not None:
-        smooth = forward_kinematics(skel, est.T_smoothed, est.q_smoothed)
+    if smooth is not None:
         _skeleton(stream, f"world/{name}/smoothed", skel, smooth.p_world_joint, t_s,
                   _darker(color), BONE_RADIUS_M["smoothed"])
 
@@ -306,7 +308,7 @@ def _log_ankle_targets(stream, rec: Recording, est: Estimate, pose, frames: np.n
 def _log_root_uncertainty(stream, est: Estimate, frames: np.ndarray, color) -> None:
     """The 2-sigma ellipsoid of the root position (``run --uncertainty``), at the smoothed
     root (the online one for a per-frame method), and its size as a plot, cm."""
-    cov = getattr(est, "root_cov", None)
+    cov = est.root_cov
     if cov is None:
         return
     name, t_s = est.method, est.t_s
@@ -339,8 +341,6 @@ def _log_root_uncertainty(stream, est: Estimate, frames: np.ndarray, color) -> N
 
 def _matrix_to_xyzw(R: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotation matrices -> (N, 4) quaternions (x, y, z, w), as rerun takes them."""
-    from fgposer.geometry import matrix_to_quat_wxyz
-
     q = matrix_to_quat_wxyz(R)
     return np.concatenate([q[:, 1:], q[:, :1]], axis=1)
 
@@ -500,14 +500,12 @@ def _scalars(stream, path: str, values, t_s: np.ndarray,
 
 
 def _term_color(term: str) -> tuple[int, int, int]:
-    from fgposer.factors import registry
-
     names = list(registry.names())
     k = names.index(term) if term in names else len(names) + sum(map(ord, term))
     return TERM_COLORS[k % len(TERM_COLORS)]
 
 
-def _log_plots(stream, rec: Recording, est: Estimate, pose, color) -> None:
+def _log_plots(stream, rec: Recording, est: Estimate, pose, smooth, color) -> None:
     """The method's series: the error against the truth (and smoothed), the solve time, the
     term costs (log10)."""
     name, t_s = est.method, est.t_s
@@ -525,12 +523,11 @@ def _log_plots(stream, rec: Recording, est: Estimate, pose, color) -> None:
         _series_style(stream, f"plots/error_cm/{name}", name, color)
         _scalars(stream, f"plots/error_cm/{name}",
                  per_frame_mpjpe_cm(pose.p_world_joint, truth), t_s)
-        if est.T_smoothed is not None:
-            smooth = forward_kinematics(est.skeleton, est.T_smoothed, est.q_smoothed)
+        if smooth is not None:
             path = f"plots/error_cm/{name}-smoothed"
             _series_style(stream, path, f"{name} smoothed", _darker(color), 1.0)
             _scalars(stream, path, per_frame_mpjpe_cm(smooth.p_world_joint, truth), t_s)
-    if getattr(est, "root_cov", None) is not None:
+    if est.root_cov is not None:
         _series_style(stream, f"plots/root_sigma_cm/{name}", name, color)
 
 
@@ -562,10 +559,11 @@ def flag_episodes(flags: np.ndarray) -> list[tuple[int, int, str]]:
     return sorted(out)
 
 
-def _episode_text(first: int, last: int, label: str, t_s: np.ndarray) -> str:
+def _episode_text(first: int, last: int, t_first: float, t_last: float, label: str) -> str:
+    """A flag episode's row: its first and last frame, their times and its length."""
     if first == last:
-        return f"frame {first} ({t_s[first]:.2f} s): {label}"
-    return f"frames {first}-{last} ({t_s[first]:.2f}-{t_s[last]:.2f} s, " \
+        return f"frame {first} ({t_first:.2f} s): {label}"
+    return f"frames {first}-{last} ({t_first:.2f}-{t_last:.2f} s, " \
            f"{last - first + 1} frames): {label}"
 
 
@@ -582,8 +580,8 @@ def _log_flags(stream, est: Estimate, color, offset: float = 0.0) -> None:
     for first, last, label in flag_episodes(est.flags):
         stream.set_time("frame", sequence=first)
         stream.set_time("time", duration=float(t_s[first]))
-        stream.log(f"log/{name}", rr.TextLog(f"{name}: {_episode_text(first, last, label, t_s)}",
-                                             level=rr.TextLogLevel.WARN))
+        text = _episode_text(first, last, t_s[first], t_s[last], label)
+        stream.log(f"log/{name}", rr.TextLog(f"{name}: {text}", level=rr.TextLogLevel.WARN))
     for lane, (bit, label) in enumerate(_flag_bits(), 1):
         on = (np.asarray(est.flags) & bit) != 0
         if on.any():
@@ -598,8 +596,10 @@ def _log_estimate(stream, rec: Recording, est: Estimate, stride: int, color,
     and ankle rays, plots, flags and uncertainty (every ``stride``-th frame for the 3D/2D
     drawings other than the skeletons)."""
     pose = forward_kinematics(est.skeleton, est.T_online, est.q_online)
+    smooth = None if est.T_smoothed is None else forward_kinematics(
+        est.skeleton, est.T_smoothed, est.q_smoothed)
     frames = np.arange(0, len(est.t_s), stride)
-    _log_skeletons(stream, est, pose, color)
+    _log_skeletons(stream, est, pose, smooth, color)
     _log_imu_frames(stream, est, pose, frames)
     _contact_styles(stream, est.method)
     _log_contacts(stream, est, pose, frames)
@@ -607,7 +607,7 @@ def _log_estimate(stream, rec: Recording, est: Estimate, stride: int, color,
         for cam_name, (uv, kp_conf) in est.measurements.keypoints.items():
             _log_camera_2d(stream, rec, est, pose, frames, cam_name, uv, kp_conf, color)
             _log_ankle_targets(stream, rec, est, pose, frames, cam_name, uv, kp_conf)
-    _log_plots(stream, rec, est, pose, color)
+    _log_plots(stream, rec, est, pose, smooth, color)
     _log_flags(stream, est, color, offset)
     _log_root_uncertainty(stream, est, frames, color)
 
@@ -931,7 +931,7 @@ def write_timeline(path: str | Path | None, rec: Recording, estimates: list[Esti
     stream.send_blueprint(_blueprint(
         rec.cameras, methods, truth=truth is not None, follow=follow,
         eye=_eye(look, camera), look=look, bounds=bounds,
-        uncertainty=any(getattr(e, "root_cov", None) is not None for e in estimates),
+        uncertainty=any(e.root_cov is not None for e in estimates),
         cost_ranges=cost_ranges, legend_rows=legend_rows))
     _close_stream(stream, url)
     return path
@@ -1037,9 +1037,7 @@ class TimelineStream:
         t_last = self._t_s.get(last, t_first)
         s.set_time("frame", sequence=last)
         s.set_time("time", duration=t_last)
-        text = (f"frame {first} ({t_first:.2f} s): {label}" if first == last else
-                f"frames {first}-{last} ({t_first:.2f}-{t_last:.2f} s, {last - first + 1} "
-                f"frames): {label}")
+        text = _episode_text(first, last, t_first, t_last, label)
         s.log(f"log/{self.method}", rr.TextLog(f"{self.method}: {text}",
                                                level=rr.TextLogLevel.WARN))
 

@@ -34,7 +34,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, median_filter
 
 from fgposer.body import LAYOUTS
 from fgposer.estimator import sync
@@ -86,7 +85,6 @@ def _feet(rec: Recording, calibration: Calibration, camera: str):
     dt = sample_period(t, fallback=math.nan)
     if not math.isfinite(dt) or len(t) < 10:
         return []
-    sigma = sync.SYNC_SMOOTH_S / dt
     feet = []
     for side in ("l", "r"):
         if f"{side}_ankle" not in landmarks:
@@ -100,19 +98,10 @@ def _feet(rec: Recording, calibration: Calibration, camera: str):
         if (track.conf[:, k] > 0).mean() < 0.5:
             continue
         imu = rec.imus[sensors[0]]
-        acc = gaussian_filter1d(sync._free_acc_world(imu, calibration.R_world_imuworld),
-                                sync.SYNC_SMOOTH_S / sample_period(imu.t_s, fallback=math.nan),
-                                axis=0, mode="nearest")
-        every = np.ones(len(t), dtype=bool)
-        uv = median_filter(sync._filled_track(track, every, [k])[:, 0],
-                           size=(sync.SYNC_MEDIAN_FRAMES, 1), mode="nearest")
-        uv_smooth = gaussian_filter1d(uv, sigma, axis=0, mode="nearest")
-        acc_px = gaussian_filter1d(uv, sigma, axis=0, order=2, mode="nearest") / dt**2
-        P = np.zeros((len(t), 2, 3))
-        P[:, 0, 0] = P[:, 1, 1] = 1.0
-        P[:, :, 2] = -cam.undistort_normalised(uv_smooth)
-        P = np.array([cam.fx, cam.fy])[:, None] * (P @ cam.R_cam_world)
-        feet.append((imu, acc, acc_px, P))
+        uv_smooth, acc_px = sync.keypoint_image_motion(track, np.ones(len(t), dtype=bool), k,
+                                                       dt)
+        feet.append((imu, sync.smoothed_free_acc(imu, calibration.R_world_imuworld), acc_px,
+                     sync.world_to_image_acc(cam, uv_smooth)))
     return feet
 
 

@@ -61,6 +61,37 @@ def _free_acc_world(imu: ImuStream, R_world_imuworld: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nj->ni", R_world_sensor, imu.acc_m_s2) - [0.0, 0.0, GRAVITY_M_S2]
 
 
+def smoothed_free_acc(imu: ImuStream, R_world_imuworld: np.ndarray) -> np.ndarray:
+    """(N, 3) m/s², the sensor's world acceleration (``_free_acc_world``), smoothed by a
+    Gaussian of ``SYNC_SMOOTH_S`` (1 sigma)."""
+    return gaussian_filter1d(_free_acc_world(imu, R_world_imuworld),
+                             SYNC_SMOOTH_S / sample_period(imu.t_s, fallback=math.nan), axis=0,
+                             mode="nearest")
+
+
+def keypoint_image_motion(track: KeypointTrack, frames: np.ndarray, k: int,
+                          dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Keypoint ``k``'s smoothed pixels (T, 2) and image acceleration (T, 2) px/s² on
+    ``frames`` (bool over the track): gaps interpolated, a ``SYNC_MEDIAN_FRAMES`` median
+    filter against outliers, a Gaussian of ``SYNC_SMOOTH_S`` (and its second derivative)."""
+    uv = median_filter(_filled_track(track, frames, [k])[:, 0], size=(SYNC_MEDIAN_FRAMES, 1),
+                       mode="nearest")
+    sigma = SYNC_SMOOTH_S / dt
+    return (gaussian_filter1d(uv, sigma, axis=0, mode="nearest"),
+            gaussian_filter1d(uv, sigma, axis=0, order=2, mode="nearest") / dt**2)
+
+
+def world_to_image_acc(cam, uv_px: np.ndarray) -> np.ndarray:
+    """(T, 2, 3): world accelerations to image accelerations at the pixels ``uv_px`` (T, 2),
+    px/s² per (m/s² / m of depth). For normalised image coordinates (x, y) and camera-frame
+    acceleration a_c, the image acceleration is about (fx (a_cx - x a_cz), fy (a_cy - y a_cz))
+    / depth; the common 1 / depth drops out of a normalised correlation."""
+    P = np.zeros((len(uv_px), 2, 3))
+    P[:, 0, 0] = P[:, 1, 1] = 1.0
+    P[:, :, 2] = -cam.undistort_normalised(uv_px)
+    return np.array([cam.fx, cam.fy])[:, None] * (P @ cam.R_cam_world)
+
+
 def _parabolic_peak(y: np.ndarray, i: int) -> float:
     """Sub-sample offset in [-0.5, 0.5] of the vertex of the parabola through y[i-1 .. i+1]
     (0 at the ends or where y is not concave there)."""
@@ -121,9 +152,7 @@ def find_stamp(rec: Recording, R_world_imuworld: np.ndarray,
             inside = (imu.t_s >= search_s[0] - MAX_LAG_S) & (imu.t_s <= search_s[1] + MAX_LAG_S)
             if not inside.any():
                 continue
-            dt = sample_period(imu.t_s, fallback=math.nan)
-            acc = gaussian_filter1d(_free_acc_world(imu, R_world_imuworld), SYNC_SMOOTH_S / dt,
-                                    axis=0, mode="nearest")
+            acc = smoothed_free_acc(imu, R_world_imuworld)
             magnitude = np.linalg.norm(acc[inside], axis=-1)
             i = int(np.argmax(magnitude))
             if best is None or magnitude[i] > best.spike_m_s2:
@@ -166,23 +195,13 @@ def stamp_correlation(
     pad = ((t >= stamp.t_imu_s - SYNC_WINDOW_S[0] - 0.5)
            & (t <= stamp.t_imu_s + SYNC_WINDOW_S[1] + 0.5))
     dt = sample_period(t, fallback=math.nan)
-    uv = median_filter(_filled_track(track, pad, [k])[:, 0], size=(SYNC_MEDIAN_FRAMES, 1),
-                       mode="nearest")
-    sigma = SYNC_SMOOTH_S / dt
+    uv_smooth, acc_px = keypoint_image_motion(track, pad, k, dt)
     inner = window[pad]
     tw = t[pad][inner]
-    uv_smooth = gaussian_filter1d(uv, sigma, axis=0, mode="nearest")[inner]
-    acc_px = (gaussian_filter1d(uv, sigma, axis=0, order=2, mode="nearest") / dt**2)[inner]
-
-    # world acceleration -> image acceleration at the ankle, px/s² per (m/s² / m of depth)
-    P = np.zeros((len(tw), 2, 3))
-    P[:, 0, 0] = P[:, 1, 1] = 1.0
-    P[:, :, 2] = -cam.undistort_normalised(uv_smooth)
-    P = np.array([cam.fx, cam.fy])[:, None] * (P @ cam.R_cam_world)  # (T, 2, 3)
+    uv_smooth, acc_px = uv_smooth[inner], acc_px[inner]
+    P = world_to_image_acc(cam, uv_smooth)  # (T, 2, 3)
     imu = rec.imus[stamp.sensor]
-    acc = gaussian_filter1d(_free_acc_world(imu, R_world_imuworld),
-                            SYNC_SMOOTH_S / sample_period(imu.t_s, fallback=math.nan), axis=0,
-                            mode="nearest")
+    acc = smoothed_free_acc(imu, R_world_imuworld)
     lags = _lag_grid(-MAX_LAG_S, MAX_LAG_S)
     a = _interp_rows(tw[None, :] + lags[:, None], imu.t_s, acc)  # (L, T, 3)
     pred = np.einsum("tij,ltj->lti", P, a)  # (L, T, 2)

@@ -49,7 +49,7 @@ from fgposer.body.kinematics import lowest_point
 from fgposer.camera import Camera, ray_plane_z
 from fgposer.errors import FgposerError
 from fgposer.estimator.problem import FLAG_NAMES
-from fgposer.estimator.results import truth_frames
+from fgposer.estimator.results import root_sigma_cm, truth_frames
 from fgposer.estimator.run import Estimate, FrameResult
 from fgposer.factors import registry
 from fgposer.geometry import matrix_to_quat_wxyz
@@ -314,24 +314,17 @@ def _log_root_uncertainty(stream, est: Estimate, frames: np.ndarray, color) -> N
     name, t_s = est.method, est.t_s
     T = est.T_smoothed if est.T_smoothed is not None else est.T_online
     cov = np.asarray(cov, float)
-    ok = np.isfinite(cov).all(axis=(1, 2))
-    sigma_cm = np.full(len(cov), np.nan)
-    evals = np.zeros((len(cov), 3))
-    evecs = np.tile(np.eye(3), (len(cov), 1, 1))
-    if ok.any():
-        w, v = np.linalg.eigh(0.5 * (cov[ok] + np.swapaxes(cov[ok], 1, 2)))
-        evals[ok], evecs[ok] = np.clip(w, 0.0, None), v
-        sigma_cm[ok] = 100.0 * np.sqrt(evals[ok, -1])
-    _scalars(stream, f"plots/root_sigma_cm/{name}", sigma_cm, t_s)
-    sel = frames[ok[frames]]
+    _scalars(stream, f"plots/root_sigma_cm/{name}", root_sigma_cm(cov), t_s)
+    sel = frames[np.isfinite(cov[frames]).all(axis=(1, 2))]
     if not len(sel):
         return
-    R = evecs[sel]
+    w, R = np.linalg.eigh(0.5 * (cov[sel] + np.swapaxes(cov[sel], 1, 2)))
+    evals = np.clip(w, 0.0, None)
     R[np.linalg.det(R) < 0, :, 2] *= -1.0  # a rotation, for the quaternion
     quats = _matrix_to_xyzw(R)
     stream.send_columns(f"world/{name}/root_uncertainty", indexes=_indexes(sel, t_s[sel]),
                         columns=rr.Ellipsoids3D.columns(
-                            centers=T[sel, :3, 3], half_sizes=2.0 * np.sqrt(evals[sel]),
+                            centers=T[sel, :3, 3], half_sizes=2.0 * np.sqrt(evals),
                             quaternions=quats,
                             colors=np.tile(np.array([*_lighter(color), 220], np.uint8),
                                            (len(sel), 1)),

@@ -282,13 +282,8 @@ class KeypointTrack:
                 f"conf = {float(conf[f, k])!r} > 0; a missing detection must have conf 0"
             )
         video = None if self.video is None else _text(os.fspath(self.video), "video")
-        offset = self.video_offset_s
-        if isinstance(offset, bool) or not isinstance(offset, (int, float, np.floating)) \
-                or not math.isfinite(offset):
-            raise FgposerError(f"field 'video_offset_s': expected a finite number of seconds, "
-                               f"got {offset!r}")
         _freeze(self, layout=layout, names=names, t_s=t_s, uv_px=uv_px, conf=conf,
-                video=video, video_offset_s=float(offset))
+                video=video, video_offset_s=_real(self.video_offset_s, "video_offset_s"))
 
 
 @dataclass(frozen=True, eq=False)

@@ -42,3 +42,15 @@ def test_a_missing_file_is_one_line_and_exit_2(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and "screenshot:" in done.stderr
+
+
+@pytest.mark.skipif(MISSING is not None, reason=f"no headless viewer here: {MISSING}")
+def test_a_file_that_is_not_a_timeline_is_exit_2_and_no_picture(tmp_path):
+    bad = tmp_path / "notes.rrd"
+    bad.write_text("not a recording")
+    done = subprocess.run([sys.executable, str(TOOLS / "screenshot.py"), str(bad), "-o",
+                           str(tmp_path / "x.png")], capture_output=True, text=True,
+                          timeout=180)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "screenshot: " in done.stderr and "no recording in it" in done.stderr
+    assert not (tmp_path / "x.png").exists()

@@ -125,6 +125,9 @@ def screenshot(rrd: Path, out: Path, *, time_s: float | None = None, frame: int 
             deadline = time.monotonic() + LOAD_TIMEOUT_S
             while client.get_state().loading and time.monotonic() < deadline:
                 time.sleep(0.2)
+            if not client.get_state().recordings:
+                raise ScreenshotError(f"{rrd}: the viewer found no recording in it (not a "
+                                      f"rerun .rrd file?)")
             if frame is not None:
                 client.set_time("frame", sequence=int(frame), play_state="paused")
             elif time_s is not None:

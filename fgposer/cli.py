@@ -846,8 +846,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.scheduler_timeout <= 0:
         raise FgposerError(f"--scheduler-timeout {args.scheduler_timeout}: expected seconds > 0")
+    if args.suite == "wide":
+        return _bench_wide(args)
     if args.totalcapture:
         return _bench_totalcapture(args)
+    if args.seeds or args.clips:
+        raise FgposerError("--seeds and --clips: for --suite wide only (the Table-1 suite "
+                           "takes --seed)")
+    args.sensors = args.sensors or "totalcapture13"
     out = Path(args.output)
     layout = load_sensor_layout(args.sensors)  # a bad name or file fails here, before any run
     unit_m = parse_unit(args.unit)
@@ -869,7 +875,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                       file=sys.stderr)
             if args.config:
                 seqs = [replace(s, weights=args.config) for s in seqs]
-            seqs = [replace(s, sensors=args.sensors) for s in seqs]
+            seqs = [replace(s, sensors=args.sensors, true_skeleton=args.true_skeleton)
+                    for s in seqs]
             if unit_m is not None:
                 seqs = [s if s.motion.startswith("walk:") else replace(s, unit_m=unit_m)
                         for s in seqs]
@@ -894,6 +901,90 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(f"wrote {out}/tables.md, {out}/results.json" + (f" and {out}/figures/"
                                                           if args.figures else ""))
     return 0
+
+
+def _bench_wide(args: argparse.Namespace) -> int:
+    """``fgposer bench --suite wide``: the wide validation suite (fgposer.bench.wide_suite)."""
+    from contextlib import nullcontext
+    from dataclasses import replace
+
+    from fgposer.bench import (
+        WIDE_SEEDS,
+        WIDE_SENSORS,
+        dask_client,
+        plot_wide,
+        run_suite,
+        wide_markdown,
+        wide_suite,
+    )
+    from fgposer.imu import load_sensor_layout
+    from fgposer.io.atomic import write_text_atomic
+    from fgposer.pipeline import parse_unit
+
+    for flag, value in (("--quick", args.quick), ("--figures", args.figures),
+                        ("--totalcapture", args.totalcapture)):
+        if value:
+            raise FgposerError(f"{flag}: not with --suite wide (a short run: --clips and "
+                               f"--seeds; its figures are always made)")
+    if not str(args.cameras).isdigit() or int(args.cameras) < 1:
+        raise FgposerError(f"--cameras {args.cameras}: --suite wide takes one camera count, "
+                           f"e.g. 1")
+    seeds = _int_list(args.seeds, "--seeds") if args.seeds else WIDE_SEEDS
+    layouts = tuple(x.strip() for x in args.sensors.split(",")) if args.sensors \
+        else WIDE_SENSORS
+    for layout in layouts:  # a bad name or file fails here, before any run
+        load_sensor_layout(layout)
+    clips = [c.strip() for c in args.clips.split(",") if c.strip()] if args.clips else None
+    unit_m = parse_unit(args.unit)
+    seqs = wide_suite(args.data, seeds=seeds, sensors=layouts, cameras=int(args.cameras),
+                      clips=clips, true_skeleton=args.true_skeleton)
+    if not seqs:
+        raise FgposerError(f"--clips {args.clips!r}: matches no clip of {args.data}/bvh, "
+                           f"{args.data}/bvh-train or the walks")
+    if not any(s.split != "walks" for s in seqs) and not clips:
+        print(f"fgposer bench: warning: no BVH clips in {Path(args.data) / 'bvh'} or "
+              f"{Path(args.data) / 'bvh-train'}: the wide suite runs the procedural walks only "
+              f"(pass --data DIR)", file=sys.stderr)
+    seqs = [replace(s, weights=args.config,
+                    unit_m=unit_m if s.split != "walks" else None) for s in seqs]
+    out = Path(args.output)
+    where = (f"on the Dask cluster at {args.scheduler}" if args.scheduler
+             else f"{args.jobs} processes")
+    with (dask_client(args.scheduler, args.scheduler_timeout) if args.scheduler
+          else nullcontext()) as client:
+        result = run_suite(seqs, out / "cache", jobs=args.jobs, executor=client,
+                           keep_going=True, progress=_progress("bench wide", "sequence"))
+    compute_s = sum(r.get("wall_s", 0.0) for r in result.results)
+    body = ("the simulator's true body (--true-skeleton)" if args.true_skeleton
+            else "the body a user's `fgposer run` estimates with")
+    header = (f"# fgposer bench --suite wide\n\nCommand: `fgposer bench "
+              f"{' '.join(sys.argv[2:])}`\n\n{len(seqs)} sequences: "
+              f"{len({(s.split, s.clip) for s in seqs})} clips x {len(layouts)} sensor sets "
+              f"({', '.join(layouts)}) x {len(seeds)} noise seeds ({', '.join(map(str, seeds))}); "
+              f"realistic noise, {args.cameras} camera(s), {body}; methods fixed-lag (lag 10), "
+              f"full (per-frame), imu-only. {platform.machine()} machine, {os.cpu_count()} "
+              f"cores, {where}; the sequences run now took {compute_s / 60:.1f} min of "
+              f"compute (cached ones count 0).\n")
+    text = wide_markdown(result.results, header)
+    paths = plot_wide(result.results, out / "figures")
+    text += "\n## Figures\n\n" + "\n".join(f"![{p.stem}](figures/{p.name})"
+                                            for p in paths) + "\n"
+    write_text_atomic(out / "wide.md", text)
+    write_text_atomic(out / "wide.json", json.dumps(result.results, indent=1))
+    print(text)
+    print(f"wrote {out}/wide.md, {out}/wide.json and {out}/figures/")
+    return 0
+
+
+def _int_list(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or len(set(values)) != len(values):
+        raise FgposerError(f"{flag} {text!r}: expected distinct integers separated by commas, "
+                           f"e.g. 1,2,3")
+    return values
 
 
 def _bench_totalcapture(args: argparse.Namespace) -> int:
@@ -997,8 +1088,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--layout", default="coco17",
                      help="keypoint layout: coco17 (default), body25, body25b, blazepose33")
-    sim.add_argument("--path", default="circle", choices=("straight", "circle", "figure8"),
-                     help="walk path (default circle)")
+    sim.add_argument("--path", default="circle",
+                     choices=("straight", "circle", "figure8", "turn"),
+                     help="walk path (default circle; turn: straight, a 90 deg left turn, "
+                          "straight)")
     sim.add_argument("--duration", type=float, default=20.0, metavar="S",
                      help="walk duration in s (default 20)")
     sim.add_argument("--speed", type=float, default=1.2, metavar="M/S")
@@ -1247,6 +1340,22 @@ def build_parser() -> argparse.ArgumentParser:
     calib.set_defaults(func=_cmd_calibrate)
 
     bench = sub.add_parser("bench", help="the benchmark suite: Table 1 on real motion")
+    bench.add_argument("--suite", choices=("table1", "wide"), default="table1",
+                       help="table1: the paper's Table 1 on the walks and data/bvh (default); "
+                            "wide: the wide validation suite, run before any change to "
+                            "calibration or the estimator (every clip of bvh/ and bvh-train/ "
+                            "and 5 walks, 13 IMUs and sparse6, 3 noise seeds, fixed-lag, "
+                            "full and imu-only; per-clip tables, the issue-24 targets and "
+                            "figures in OUT/wide.md)")
+    bench.add_argument("--seeds", metavar="A,B,C",
+                       help="for --suite wide: the noise seeds (default 1,2,3)")
+    bench.add_argument("--clips", metavar="PATTERN[,PATTERN]",
+                       help="for --suite wide: only the clips and walks whose names match "
+                            "(shell patterns, e.g. 'walk_*,walk1-*'; a short run)")
+    bench.add_argument("--true-skeleton", action="store_true",
+                       help="estimate with the simulator's own body instead of the one a "
+                            "user's `fgposer run` builds (hides body-proportion errors; to "
+                            "tell them apart)")
     bench.add_argument("--quick", action="store_true", help="a short walk, two clips, three "
                        "methods (a few minutes)")
     bench.add_argument("--data", default="../shared/data", metavar="DIR",
@@ -1267,10 +1376,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for the scheduler, then for its first worker "
                             "(default 10)")
     bench.add_argument("--config", metavar="TOML", help="weights for every method")
-    bench.add_argument("--sensors", default="totalcapture13", metavar="LAYOUT",
+    bench.add_argument("--sensors", metavar="LAYOUT",
                        help="the IMU layout of every sequence: a shipped name "
                             "(totalcapture13, sparse6) or a layout TOML (default "
-                            "totalcapture13)")
+                            "totalcapture13; --suite wide: layouts separated by commas, "
+                            "default totalcapture13,sparse6)")
     bench.add_argument("--unit", metavar="UNIT",
                        help="the BVH clips' length unit: m, cm, mm, inch, cmu or metres per "
                             "unit (default: told from each figure's height)")

@@ -25,12 +25,14 @@ COMPARE_MARKER = "timeline.rrd"
 
 def load_motion(source: str = "walk", mapping: str | os.PathLike | None = None,
                 walk=None, unit_m: float | None = None,
-                template: str | os.PathLike | None = None):
+                template: str | os.PathLike | None = None, beyond_rom: bool = False):
     """A motion to simulate: the procedural walk (``source = "walk"``, ``walk`` its
     ``WalkParams``) or a BVH file retargeted to our skeleton, with the calibration protocol
     (the still hold, the foot stamp) in front. ``unit_m``: metres per BVH length unit (None:
     told from the figure's height); ``template``: where to write a joint-mapping template
-    when the BVH's names are not matched. Returns (motion, retarget report or None)."""
+    when the BVH's names are not matched or the retarget refuses (``retarget``'s self-check;
+    ``beyond_rom`` lets motion beyond the range-of-motion table through, with a warning in
+    the report). Returns (motion, retarget report or None)."""
     from fgposer.io.bvh import read_bvh
     from fgposer.sim.protocol import prepend_tpose
     from fgposer.sim.retarget import load_mapping, retarget
@@ -40,7 +42,7 @@ def load_motion(source: str = "walk", mapping: str | os.PathLike | None = None,
         return make_walk(walk or WalkParams()), None
     bvh = read_bvh(source, unit_m=unit_m, drop_lead_in=True)
     motion, report = retarget(bvh, load_mapping(mapping) if mapping else None,
-                              template=template)
+                              template=template, beyond_rom=beyond_rom)
     return prepend_tpose(motion), report
 
 

@@ -26,10 +26,11 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fgposer.body import JOINT_NAMES, Skeleton, forward_kinematics
 from fgposer.body.anthropometry import ASSUMED, RATIOS
@@ -314,6 +315,21 @@ def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str],
                 theirs = np.linalg.norm(pos[b] - pos[a])
                 mine = np.linalg.norm(base.offsets[base.joint_index(b)])
                 scale[a] = float(np.clip(theirs / mine, 0.7, 1.4))
+    # the trunk: the shoulders' height above the pelvis, then the head's above the neck
+    # (families differ here most: a short ASF thorax, a long Daz chest); otherwise the fit
+    # reaches the BVH's shoulders by bending our spine into a zigzag
+    z = {j: base.offsets[base.joint_index(j), 2] for j in
+         ("spine1", "spine2", "spine3", "neck", "head", "l_clavicle", "l_shoulder")}
+    if all(k in pos for k in ("l_shoulder", "r_shoulder")):
+        theirs = 0.5 * (pos["l_shoulder"][2] + pos["r_shoulder"][2]) - pos["pelvis"][2]
+        fixed = z["spine1"] + z["l_shoulder"]
+        trunk = float(np.clip((theirs - fixed) / (z["spine2"] + z["spine3"] + z["l_clavicle"]),
+                              0.7, 1.4))
+        scale.update(spine1=trunk, spine2=trunk, spine3=trunk)
+        if "head" in pos:
+            neck_z = z["spine1"] + trunk * (z["spine2"] + z["spine3"] + z["neck"])
+            head = (pos["head"][2] - pos["pelvis"][2] - neck_z) / z["head"]
+            scale["neck"] = float(np.clip(head, 0.6, 1.6))
     scaled = Skeleton.from_height(height, segment_scale=scale)
     widths = [base.joint_index(f"{s}_{j}") for s in ("l", "r") for j in ("hip", "shoulder")]
     new_offsets = scaled.offsets.copy()
@@ -336,10 +352,46 @@ def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 _TRUNK = ("spine1", "spine2", "spine3")
+_SPLIT = (*_TRUNK, "neck", "head")  # chains whose bones families split differently
+W_SPLIT = 0.05  # pull of a trunk or neck DoF to neutral, per its half range of motion
+
+
+def _chest(bvh: BvhMotion, names: dict[str, str]) -> str | None:
+    """The BVH's top trunk bone: the parent of its neck (else of its head, else of its
+    clavicles), when that is not the pelvis."""
+    for joint in ("neck", "head", "l_clavicle", "r_clavicle"):
+        if joint in names:
+            parent = bvh.parents[bvh.index(names[joint])]
+            if parent >= 0 and bvh.joint_names[parent] != names["pelvis"]:
+                return bvh.joint_names[parent]
+    return None
+
+
+def orientation_targets(bvh: BvhMotion, names: dict[str, str]) -> dict[str, str]:
+    """Our joint -> the BVH joint whose bone orientation it follows.
+
+    The limbs follow their matched bones. The trunk and the neck do not bone by bone:
+    families split the spine at different heights and in different numbers (one ASF thorax
+    for our three joints, a Daz abdomen and chest, cgspeed's lowerback, Chest and Chest2), and
+    a capture's solver often counter-rotates neighbouring spine bones. Only the top of each
+    chain is followed: our spine3 the BVH's top trunk bone (:func:`_chest`), our head the BVH's
+    head; between them and the pelvis the bend is split by the range of motion (``retarget``).
+    """
+    out = {o: t for o, t in names.items() if o not in _SPLIT}
+    chest = _chest(bvh, names)
+    if chest is not None:
+        out["spine3"] = chest
+    if "head" in names:
+        out["head"] = names["head"]
+    elif "neck" in names:
+        out["neck"] = names["neck"]
+    return out
 
 
 def rest_alignment(skel: Skeleton, bvh: BvhMotion, mapping: dict[str, str],
-                   reference: tuple | None = None) -> dict[int, np.ndarray]:
+                   reference: tuple | None = None,
+                   forward: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> dict[int, np.ndarray]:
     """Our joint index -> D_j (3, 3), with ``R_world_ourbone = R_world_bvhbone @ D_j``: our
     bone's orientation in the BVH bone's frame, taken in the BVH's :func:`reference_pose`.
 
@@ -380,8 +432,55 @@ def rest_alignment(skel: Skeleton, bvh: BvhMotion, mapping: dict[str, str],
         if own is None:
             own = A[parent] if parent >= 0 else Y
         A[j] = own
-    return {skel.joint_index(o): R_ref[bvh.index(t)].T @ A[skel.joint_index(o)]
-            for o, t in mapping.items()}
+    D = {skel.joint_index(o): R_ref[bvh.index(t)].T @ A[skel.joint_index(o)]
+         for o, t in mapping.items()}
+    if forward is not None:
+        D.update(_flat_foot_alignment(skel, bvh, mapping, forward))
+    return D
+
+
+STANCE_QUANTILE = 0.3  # a foot is flat in the frames where ankle and toe are this low ...
+STANCE_SPEED_M_S = 0.2  # ... and the ankle this slow
+MIN_STANCE_FRAMES = 10
+
+
+def _flat_foot_alignment(skel: Skeleton, bvh: BvhMotion, mapping: dict[str, str],
+                         forward: tuple[np.ndarray, np.ndarray]) -> dict[int, np.ndarray]:
+    """D_j of each foot (and its toes) from the frames where it stands flat, not from the
+    reference pose: there our foot is level, turned to where the BVH's foot points
+    (``R_world_ourfoot = Rz(psi)``). Families rest their feet at any pitch (cgspeed's 3ds Max
+    figures 10 deg below level where their feet stand 38 deg below it), and read from the
+    reference pose that pitch becomes a constant dorsiflexion of 28 deg through the motion.
+    Empty for a foot without a toe joint or that never stands flat."""
+    R, p = forward
+    rate = bvh.rate_hz
+    out = {}
+    for side in ("l", "r"):
+        ankle, toe = mapping.get(f"{side}_ankle"), mapping.get(f"{side}_toe")
+        if ankle is None:
+            continue
+        a = bvh.index(ankle)
+        if toe is not None:
+            t = bvh.index(toe)
+        else:  # a foot without toes (Daz): its End Site gives the direction it points
+            tips = [c for c in range(bvh.n_joints) if bvh.parents[c] == a and bvh.is_end_site[c]]
+            if not tips:
+                continue
+            t = tips[0]
+        d = p[:, t] - p[:, a]
+        speed = np.linalg.norm(np.gradient(p[:, a], axis=0), axis=1) * rate
+        flat = (p[:, a, 2] <= np.quantile(p[:, a, 2], STANCE_QUANTILE)) \
+            & (p[:, t, 2] <= np.quantile(p[:, t, 2], STANCE_QUANTILE)) \
+            & (speed < STANCE_SPEED_M_S) & (np.hypot(d[:, 0], d[:, 1]) > 1e-3)
+        if flat.sum() < MIN_STANCE_FRAMES:
+            continue
+        level = np.stack([exp_so3(np.array([0.0, 0.0, psi]))
+                          for psi in np.arctan2(d[flat, 1], d[flat, 0])])
+        for joint, k in ((f"{side}_ankle", a), (f"{side}_toe", t))[:2 if toe else 1]:
+            mean = np.mean(np.swapaxes(R[flat, k], -1, -2) @ level, axis=0)
+            u, _, vt = np.linalg.svd(mean)  # the nearest rotation to the mean
+            out[skel.joint_index(joint)] = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    return out
 
 
 # --------------------------------------------------------------------------- the fit
@@ -400,44 +499,260 @@ class RetargetReport:
     floor_tilt_deg: float  # the BVH floor's tilt that was levelled out
     contact_sole_height_cm_p95: float  # |lowest sole point| while a foot is down
     mapped_joints: int
+    # the largest excursion of each DoF beyond configs/rom.toml, deg (only those beyond it)
+    rom_excess_deg: dict[str, float] = field(default_factory=dict)
+    worst_joints_cm: dict[str, float] = field(default_factory=dict)  # mean error, worst 3
+    warnings: tuple[str, ...] = ()
+
+
+# the retarget's self-check (issue 24): a fit this far from the BVH, or motion this far beyond
+# the range-of-motion table, is a mapping or retargeting error until shown otherwise
+MAX_JOINT_ERROR_CM = 5.0
+MAX_ROM_EXCESS_DEG = 20.0
+
+
+def rom_excess_deg(skel: Skeleton, q: np.ndarray) -> dict[str, float]:
+    """DoF name -> its largest excursion beyond the range of motion over ``q`` (F, D), deg;
+    only the DoFs that leave it, largest first."""
+    lo, hi = skel.rom_rad[:, 0], skel.rom_rad[:, 1]
+    excess = np.degrees(np.maximum(lo - q, q - hi).max(axis=0))
+    order = np.argsort(-excess)
+    return {skel.dof_names[d]: float(excess[d]) for d in order if excess[d] > 0}
+
+
+def check_retarget(report: RetargetReport, bvh: BvhMotion, mapping: dict[str, str],
+                   template: str | Path | None = None, beyond_rom: bool = False
+                   ) -> RetargetReport:
+    """Refuse a retarget that does not hold: a mean joint error above
+    ``MAX_JOINT_ERROR_CM`` or a DoF more than ``MAX_ROM_EXCESS_DEG`` beyond the range of
+    motion (with ``beyond_rom``, for motion that really is beyond the table, the latter is a
+    warning in the returned report). The refusal names the joints and writes the mapping
+    template to ``template`` (to check or correct the mapping, and pass it back)."""
+    far = {d: e for d, e in report.rom_excess_deg.items() if e > MAX_ROM_EXCESS_DEG}
+    problems = []
+    if report.joint_error_cm_mean > MAX_JOINT_ERROR_CM:
+        worst = ", ".join(f"{j} {e:.1f} cm" for j, e in report.worst_joints_cm.items())
+        problems.append(f"the fit is {report.joint_error_cm_mean:.1f} cm from the BVH's joints "
+                        f"on average (at most {MAX_JOINT_ERROR_CM:g}; worst: {worst})")
+    rom = ", ".join(f"{d} {e:.0f} deg" for d, e in list(far.items())[:6])
+    if far and beyond_rom:
+        report = replace(report, warnings=(*report.warnings,
+                         f"the motion goes beyond the range-of-motion table (configs/rom.toml)"
+                         f" by more than {MAX_ROM_EXCESS_DEG:g} deg: {rom}"))
+    elif far:
+        problems.append(f"the retargeted motion leaves the range-of-motion table "
+                        f"(configs/rom.toml) by more than {MAX_ROM_EXCESS_DEG:g} deg: {rom} "
+                        f"(pass --beyond-rom if the motion really goes that far)")
+    if not problems:
+        return report
+    where = ""
+    if template is not None:
+        from fgposer.io.atomic import write_text_atomic
+
+        write_text_atomic(template, mapping_template(bvh, mapping))
+        where = f"; the joint mapping used is in {template} (correct it, pass it with --mapping)"
+    raise FgposerError(f"{bvh.source}: retargeting refused: {'; '.join(problems)}{where}")
+
+
+def _wrapped(skel: Skeleton, q: np.ndarray) -> np.ndarray:
+    """``q`` (D,) with every angle on the branch of the same rotation nearest its range of
+    motion: an Euler angle within pi of its range's centre, a ball joint's rotation vector no
+    longer than pi. A fit warm-started frame after frame never winds up past a turn."""
+    q = q.copy()
+    centre = skel.rom_rad.mean(axis=1)
+    euler = np.array([skel.joint_kind[j] == "euler" for j in skel.dof_joint])
+    q[euler] = centre[euler] + np.angle(np.exp(1j * (q[euler] - centre[euler])))
+    for j, kind in enumerate(skel.joint_kind):
+        if kind != "expmap":
+            continue
+        sl = skel.dof_slices[j]
+        A = skel.dof_axes[sl].T  # (3, 3) orthonormal: the rotation vector is A q
+        v = A @ q[sl]
+        angle = float(np.linalg.norm(v))
+        if angle > np.pi:
+            turns = np.floor((angle + np.pi) / (2 * np.pi))
+            q[sl] = A.T @ (v * (1.0 - 2 * np.pi * turns / angle))
+    return q
+
+
+def _rom_excess(skel: Skeleton, q: np.ndarray) -> np.ndarray:
+    """(D,) how far each angle of ``q`` is beyond its range of motion, rad (0 inside)."""
+    return np.maximum(np.maximum(skel.rom_rad[:, 0] - q, q - skel.rom_rad[:, 1]), 0.0)
+
+
+MIN_BRANCH_EXCESS_RAD = np.radians(5.0)  # another branch is tried beyond the table this far
+
+
+def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
+    """The same pose in the other branches of its angles, for the joints beyond their range
+    of motion by more than ``MIN_BRANCH_EXCESS_RAD``: a 3-DoF Euler joint's
+    (a + pi, pi - b, c + pi) (Exp(a0 a) Exp(a1 b) Exp(a2 c) for orthonormal axes is the same
+    rotation), and an arm's upper arm turned half a turn about its long axis with the elbow
+    bent the other way and the forearm turned back (flexion -f, supination s + pi). A fit
+    warm-started frame after frame that passes a gimbal lock (a hip raised sideways to 90
+    deg) or a straight elbow comes out on the wrong branch, beyond the table, with the same
+    bones; each is wrapped (:func:`_wrapped`)."""
+    excess = _rom_excess(skel, q)
+    out = []
+    for j, kind in enumerate(skel.joint_kind):
+        sl = skel.dof_slices[j]
+        if kind != "euler" or sl.stop - sl.start != 3 or excess[sl].max() < MIN_BRANCH_EXCESS_RAD:
+            continue
+        alt = q.copy()
+        a, b, c = q[sl]
+        alt[sl] = a + np.pi, np.pi - b, c + np.pi
+        out.append(_wrapped(skel, alt))
+    for side in ("l", "r"):
+        s, e = skel.joint_index(f"{side}_shoulder"), skel.joint_index(f"{side}_elbow")
+        ss, es = skel.dof_slices[s], skel.dof_slices[e]
+        if max(excess[ss].max(), excess[es].max()) < MIN_BRANCH_EXCESS_RAD:
+            continue
+        # the upper arm's long axis in its own frame is the elbow's offset; the elbow's
+        # supination axis is the forearm's (skeleton.py)
+        axis = skel.offsets[e] / np.linalg.norm(skel.offsets[e])
+        A = skel.dof_axes[ss].T  # the shoulder's rotation vector is A q
+        R = exp_so3(A @ q[ss]) @ exp_so3(np.pi * axis)
+        alt = q.copy()
+        alt[ss] = A.T @ log_so3(R)
+        alt[es] = -q[es][0], q[es][1] + np.pi
+        out.append(_wrapped(skel, alt))
+    return out
+
+
+# weights of the per-frame fit: bone orientation (per rad), joint position (per m), the pull
+# towards the previous frame (per rad) and the range-of-motion hinge (per rad beyond the
+# table: weak against a measured bone, so real motion beyond the table is followed, but it
+# decides the directions the BVH leaves free, e.g. how a spine of fewer bones is split)
+W_ROT, W_POS, W_PRIOR, W_ROM = 1.0 / 0.05, 1.0 / 0.02, 0.3, 10.0
+# the ends of the chains (hands, toes, head) are followed at this share of W_ROT: their
+# capture is the least sure (a CMU hand is two markers) and our joints there have fewer DoF
+W_DISTAL = 0.3
+_DISTAL = ("wrist", "toe", "head")
+MAX_STEP_RAD = 0.5  # the largest change of any angle in one iteration
+
+
+W_AXIAL = 0.2  # weight of a long bone's turn about its own axis, against its direction
+_AXIAL = ("hip", "knee", "shoulder", "elbow")
+
+
+def _axial_weights(skel: Skeleton, bones: np.ndarray) -> np.ndarray:
+    """(B, 3, 3) weights of each bone's orientation error, in its own frame: a thigh, shank,
+    upper arm or forearm counts its turn about its long axis at ``W_AXIAL``. Families split
+    that twist differently (twist bones, a humerus twisted at rest), and with a straight
+    elbow or knee nothing else fixes it; weakly held, it is taken where the range of motion
+    allows (the forearm's pronation by the elbow, not the wrist)."""
+    W = np.broadcast_to(np.eye(3), (len(bones), 3, 3)).copy()
+    for k, j in enumerate(bones):
+        name = skel.joint_names[j]
+        if name.split("_", 1)[-1] in _DISTAL:
+            W[k] *= W_DISTAL
+        child = _child_of(skel, j)
+        if name.split("_", 1)[-1] in _AXIAL and child is not None:
+            a = skel.offsets[child] / np.linalg.norm(skel.offsets[child])
+            W[k] -= (1.0 - W_AXIAL) * np.outer(a, a)
+    return W
 
 
 def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iterations,
-               w_rot=1.0 / 0.05, w_pos=1.0 / 0.02, w_prior=0.3):
-    """Damped Gauss-Newton: bone orientations and joint positions, near ``prior_q``."""
+               w_rot=W_ROT, w_pos=W_POS, w_prior: float | np.ndarray = W_PRIOR, w_rom=W_ROM):
+    """Levenberg-Marquardt on the root pose and the joint angles: bone orientations and joint
+    positions, near ``prior_q`` and inside the range of motion. A step is taken only when it
+    lowers the cost, and no angle moves more than ``MAX_STEP_RAD`` in one: from a poor start
+    (a figure resting with its arms down against our T-pose) the fit walks to the pose
+    instead of leaping into another turn of the same rotation."""
     D = skel.n_dof
-    for _ in range(iterations):
+    lo, hi = skel.rom_rad[:, 0], skel.rom_rad[:, 1]
+    W_axis = _axial_weights(skel, bones)
+
+    def residual(T, q, jacobian):
         pose = forward_kinematics(skel, T, q)
-        R, th_root, th_q = pose.rotation_jacobians(bones)
-        e_rot = log_so3(np.swapaxes(R_target, -1, -2) @ R)  # (B, 3)
-        p, p_root, p_q = pose.joint_jacobians()
-        e_pos = p[joints] - p_target
+        outside = np.minimum(q - lo, 0.0) + np.maximum(q - hi, 0.0)
+        if jacobian:
+            R, th_root, th_q = pose.rotation_jacobians(bones)
+            p, p_root, p_q = pose.joint_jacobians()
+        else:
+            R, p = pose.R_world_joint[bones], pose.p_world_joint
+        e_rot = np.einsum("bij,bj->bi", W_axis, log_so3(np.swapaxes(R_target, -1, -2) @ R))
+        r = np.concatenate([w_rot * e_rot.ravel(), w_pos * (p[joints] - p_target).ravel(),
+                            w_prior * (q - prior_q), w_rom * outside])
+        if not jacobian:
+            return r
         # Log's Jacobian ~ identity near the solution (J_r^-1 ~ I): fine for the fit
         J = np.concatenate([
-            w_rot * np.concatenate([th_root, th_q], axis=2).reshape(-1, 6 + D),
+            w_rot * (W_axis @ np.concatenate([th_root, th_q], axis=2)).reshape(-1, 6 + D),
             w_pos * np.concatenate([p_root[joints], p_q[joints]], axis=2).reshape(-1, 6 + D),
-            np.concatenate([np.zeros((D, 6)), w_prior * np.eye(D)], axis=1),
+            np.concatenate([np.zeros((D, 6)), np.diag(np.broadcast_to(w_prior, D))], axis=1),
+            np.concatenate([np.zeros((D, 6)), np.diag(w_rom * (outside != 0))], axis=1),
         ])
-        r = np.concatenate([w_rot * e_rot.ravel(), w_pos * e_pos.ravel(),
-                            w_prior * (q - prior_q)])
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        return r, J
+
+    def moved(T, step):
         T = T.copy()
         T[:3, 3] += T[:3, :3] @ step[3:6]
         T[:3, :3] = T[:3, :3] @ exp_so3(step[:3])
-        q = q + step[6:]
+        return T
+
+    r, J = residual(T, q, True)
+    cost, damping = float(r @ r), 1e-3
+    for _ in range(iterations):
+        H, g = J.T @ J, J.T @ r
+        for _attempt in range(8):
+            A = H + damping * (np.diag(np.diag(H)) + np.eye(len(g)))
+            step = -np.linalg.solve(A, g)
+            biggest = np.abs(step).max()
+            if biggest > MAX_STEP_RAD:
+                step *= MAX_STEP_RAD / biggest
+            T_new, q_new = moved(T, step), q + step[6:]
+            r_new = residual(T_new, q_new, False)
+            cost_new = float(r_new @ r_new)
+            if cost_new < cost:
+                damping = max(damping / 3.0, 1e-7)
+                break
+            damping *= 4.0
+        else:
+            break  # no step lowers the cost: at a minimum
+        T, q, cost = T_new, q_new, cost_new
         if np.abs(step).max() < 1e-6:
             break
-    return T, q
+        r, J = residual(T, q, True)
+    return T, q, cost
+
+
+def _fit_frames(skel, T, q, R_target, bones, p_target, joints, w_prior, neutral,
+                iterations):
+    """The per-frame fits of :func:`retarget`, warm-started frame after frame; (F, 4, 4)
+    root poses and (F, D) angles."""
+    F = len(R_target)
+    T_all = np.tile(np.eye(4), (F, 1, 1))
+    q_all = np.zeros((F, skel.n_dof))
+    for f in range(F):
+        first = f == 0
+        prior_q = np.where(neutral, 0.0, q) if not first else skel.zero_pose()
+        fit = dict(R_target=R_target[f], bones=bones, p_target=p_target[f], joints=joints,
+                   prior_q=prior_q, w_prior=w_prior)
+        T, q, cost = _fit_frame(skel, T, q, iterations=8 * iterations if first else iterations,
+                                **fit)
+        q = _wrapped(skel, q)
+        for alt in _other_branches(skel, q):  # beyond the table: the other branches too
+            T_alt, q_alt, cost_alt = _fit_frame(skel, T, alt, iterations=iterations, **fit)
+            if cost_alt < cost:
+                T, q, cost = T_alt, _wrapped(skel, q_alt), cost_alt
+        T_all[f], q_all[f] = T, q
+    return T_all, q_all
 
 
 def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: float = 60.0,
-             iterations: int = 6, template: str | Path | None = None
+             iterations: int = 6, template: str | Path | None = None,
+             beyond_rom: bool = False, check: bool = True
              ) -> tuple[Motion, RetargetReport]:
     """A Motion of our Skeleton that follows the BVH motion, resampled to ``rate_hz``.
 
     ``mapping`` overrides the automatic name matching (our joint -> BVH joint); when the
     matching fails, a mapping template is written to ``template`` (see
-    :func:`joint_mapping`). Returns the motion and a report of how closely it follows the BVH.
+    :func:`joint_mapping`). The result checks itself (:func:`check_retarget`, unless
+    ``check`` is False): a fit far from the BVH or motion far beyond the range-of-motion table
+    is refused (``beyond_rom``: the latter only warned about). Returns the motion and a report
+    of how closely it follows the BVH.
     """
     names = joint_mapping(bvh, mapping, template)
     if abs(bvh.rate_hz - rate_hz) > 1e-6:
@@ -445,32 +760,33 @@ def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: flo
     R_bvh, p_bvh = bvh.forward()
     reference = reference_pose(bvh, names, (R_bvh, p_bvh))  # once, for both
     skel = fit_skeleton(bvh, names, reference)
-    D = rest_alignment(skel, bvh, names, reference)
-    ours = list(names)
+    D = rest_alignment(skel, bvh, names, reference, (R_bvh, p_bvh))
+    targets = orientation_targets(bvh, names)
+    ours = list(targets)
     bones = np.array([skel.joint_index(o) for o in ours])
-    cols = np.array([bvh.index(names[o]) for o in ours])
+    cols = np.array([bvh.index(targets[o]) for o in ours])
     R_target = R_bvh[:, cols] @ np.stack([D[j] for j in bones])  # (F, B, 3, 3)
     # positions only where both skeletons put the joint at the same anatomical place
-    placed = [k for k, o in enumerate(ours) if o.split("_", 1)[-1] in POSITION_JOINTS]
-    joints = bones[placed]
-    p_target = p_bvh[:, cols[placed]]  # (F, P, 3)
+    placed = [o for o in names if o.split("_", 1)[-1] in POSITION_JOINTS]
+    joints = np.array([skel.joint_index(o) for o in placed])
+    p_target = p_bvh[:, [bvh.index(names[o]) for o in placed]]  # (F, P, 3)
     F = bvh.n_frames
-    T_all = np.tile(np.eye(4), (F, 1, 1))
-    q_all = np.zeros((F, skel.n_dof))
     T = np.eye(4)
     T[:3, :3] = R_target[0, 0]
-    T[:3, 3] = p_target[0, 0]
+    T[:3, 3] = p_bvh[0, bvh.index(names["pelvis"])]
     q = skel.zero_pose()
-    # a joint the BVH has no bone for (a spine joint between two of its bones, the toes of a
-    # figure without them) is held near neutral, not near its last value: otherwise it drifts
-    # wherever the matched joints around it leave it free (a spine folded by 85 degrees)
-    unmatched = ~np.isin(skel.dof_joint, bones)
-    for f in range(F):
-        first = f == 0
-        prior_q = np.where(unmatched, 0.0, q) if not first else skel.zero_pose()
-        T, q = _fit_frame(skel, T, q, R_target[f], bones, p_target[f], joints,
-                          prior_q=prior_q, iterations=4 * iterations if first else iterations)
-        T_all[f], q_all[f] = T, q
+    # the trunk and the neck are split between our joints by their range of motion (each
+    # pulled to neutral in proportion to its range), the way a spine of fewer bones bends;
+    # a joint the BVH has no bone for elsewhere (the toes of a figure without them) is held
+    # near neutral; every other joint near its last value
+    spine = np.isin(skel.dof_joint, [skel.joint_index(j) for j in _SPLIT])
+    unmatched = ~np.isin(skel.dof_joint, bones) & ~spine
+    neutral = spine | unmatched
+    half_range = 0.5 * np.diff(skel.rom_rad, axis=1)[:, 0]
+    w_prior = np.where(spine, W_SPLIT / np.maximum(half_range, 1e-3), W_PRIOR)
+    with threadpool_limits(1, user_api="blas"):  # small matrices: threads only cost
+        T_all, q_all = _fit_frames(skel, T, q, R_target, bones, p_target, joints, w_prior,
+                                   neutral, iterations)
     motion = Motion(skel, np.arange(F) / rate_hz, T_all, q_all, name=bvh.name,
                     meta={"source": str(bvh.source), "retargeted_joints": len(ours)})
     motion, tilt_deg, sole_p95 = level_on_floor(motion)
@@ -479,13 +795,18 @@ def retarget(bvh: BvhMotion, mapping: dict[str, str] | None = None, rate_hz: flo
     err = np.linalg.norm(pose.p_world_joint[:, joints] - _apply(motion.meta, p_target), axis=-1)
     R_lev = _apply_rot(motion.meta, R_target)
     rot = angle_between(R_lev, pose.R_world_joint[:, bones])
+    per_joint = 100 * err.mean(axis=0)
+    worst = {placed[k]: float(per_joint[k]) for k in np.argsort(-per_joint)[:3]}
     report = RetargetReport(
         name=bvh.name, frames=F, height_m=skel.height_m,
         joint_error_cm_mean=float(100 * err.mean()),
         joint_error_cm_p95=float(100 * np.percentile(err, 95)),
         orientation_error_deg_mean=float(np.rad2deg(rot.mean())),
         floor_tilt_deg=tilt_deg, contact_sole_height_cm_p95=sole_p95,
-        mapped_joints=len(ours))
+        mapped_joints=len(names), rom_excess_deg=rom_excess_deg(skel, q_all),
+        worst_joints_cm=worst)
+    if check:
+        report = check_retarget(report, bvh, names, template, beyond_rom)
     return motion, report
 
 

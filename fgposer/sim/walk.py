@@ -87,6 +87,10 @@ _CURVES = {name: _periodic_fourier(table) for name, table in GAIT_TABLES.items()
 MAX_DURATION_S = 3600.0  # the longest walk simulated
 
 
+PATHS = ("straight", "circle", "figure8", "turn")
+TURN_AFTER_M = 1.0  # the "turn" path walks this far before it turns
+
+
 @dataclass(frozen=True)
 class WalkParams:
     """Parameters of the procedural walk.
@@ -94,7 +98,8 @@ class WalkParams:
     speed_m_s: walking speed once under way (self-selected adult speed is about 1.3 m/s).
     step_length_m: one step (heel strike to the other heel strike); None gives 0.4 x height,
         typical of self-selected adult walking (0.7 m at 1.75 m).
-    path: "straight", "circle" or "figure8" (two tangent circles of radius radius_m).
+    path: "straight", "circle", "figure8" (two tangent circles of radius radius_m) or "turn"
+        (straight for ``TURN_AFTER_M``, a 90 degree left turn of radius radius_m, straight).
     duration_s: total length including the T-pose hold and the stamp.
     """
 
@@ -109,9 +114,8 @@ class WalkParams:
     heading_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.path not in ("straight", "circle", "figure8"):
-            raise FgposerError(f"path: expected 'straight', 'circle' or 'figure8', got "
-                             f"{self.path!r}")
+        if self.path not in PATHS:
+            raise FgposerError(f"path: expected one of {', '.join(PATHS)}, got {self.path!r}")
         for name in ("speed_m_s", "radius_m", "duration_s", "rate_hz", "tpose_s"):
             if not 0 < getattr(self, name) < float("inf"):
                 raise FgposerError(f"{name}: expected a positive number, got {getattr(self, name)}")
@@ -231,6 +235,8 @@ def _heading(distance: np.ndarray, p: WalkParams) -> np.ndarray:
         return psi0 + 0.0 * distance
     if p.path == "circle":
         return psi0 + distance / p.radius_m
+    if p.path == "turn":  # straight, a 90 degree left turn on radius_m, straight again
+        return psi0 + np.clip((distance - TURN_AFTER_M) / p.radius_m, 0.0, 0.5 * np.pi)
     # figure-eight: alternate left and right circles, each a full turn
     loop = 2.0 * np.pi * p.radius_m
     n = np.floor(distance / loop)

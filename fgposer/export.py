@@ -85,6 +85,16 @@ def load_run(run_dir: str | os.PathLike, smoothed: bool = False) -> RunPoses:
             raise FgposerError(f"{path}: no {key}; this run was written before fgposer could "
                                f"export it, run it again")
     skeleton = Skeleton.from_height(float(data["skeleton_height_m"]))
+    if "skeleton_scales" in data:  # the proportions fitted to the hold (since issue 24)
+        names = [str(n) for n in data.get("skeleton_scale_names", [])]
+        scales = np.asarray(data["skeleton_scales"], dtype=float).ravel()
+        if len(names) != len(scales) or not np.isfinite(scales).all() or (scales <= 0).any():
+            raise FgposerError(f"{path}: skeleton_scales: expected a positive factor for each "
+                               f"of skeleton_scale_names ({len(names)}), got {len(scales)}")
+        try:
+            skeleton = skeleton.with_body_scales(dict(zip(names, scales.tolist(), strict=True)))
+        except FgposerError as exc:
+            raise FgposerError(f"{path}: skeleton_scale_names: {exc}") from None
     offsets = np.asarray(data["skeleton_offsets"], dtype=float)
     if offsets.shape != skeleton.offsets.shape or not np.isfinite(offsets).all():
         raise FgposerError(f"{path}: skeleton_offsets: expected finite {skeleton.offsets.shape}"

@@ -178,12 +178,23 @@ def test_initial_root_pose_synthetic(motion):
 
 
 def test_clean_calibration_is_exact(clean, motion):
+    """Without noise: the heading from the camera's view of the motion to a few hundredths
+    of a degree (the body fitted to the hold is not quite the truth's), and then everything
+    else; with the camera's heading left out (the pelvis axis +x, exact on a clean take),
+    exact."""
     sim, cal = clean
     truth = sim.imu_truth
+    assert cal.report["heading_source"] == "camera"
     for sensor, R in truth.R_bone_sensor.items():
-        assert angle_deg(R, cal.R_bone_sensor[sensor]) < np.rad2deg(1e-6), sensor
-    assert angle_deg(truth.R_world_imuworld, cal.R_world_imuworld) < np.rad2deg(1e-6)
-    assert bone_errors_deg(cal, sim, motion).max() < np.rad2deg(1e-6)
+        assert angle_deg(R, cal.R_bone_sensor[sensor]) < 0.05, sensor
+    assert angle_deg(truth.R_world_imuworld, cal.R_world_imuworld) < 0.05
+    assert bone_errors_deg(cal, sim, motion).max() < 0.05
+    no_camera_heading = calibrate(sim.recording, motion.skeleton, heading_from_camera=False)
+    assert no_camera_heading.report["heading_source"] == "axis +x of pelvis"
+    for sensor, R in truth.R_bone_sensor.items():
+        assert angle_deg(R, no_camera_heading.R_bone_sensor[sensor]) < np.rad2deg(1e-6), sensor
+    assert angle_deg(truth.R_world_imuworld, no_camera_heading.R_world_imuworld) \
+        < np.rad2deg(1e-6)
     position_m, rotation_deg = root_errors(cal, motion)
     assert position_m < 0.01 and rotation_deg < 0.5
     assert cal.report["heading_deg"] == pytest.approx(HEADING_DEG, abs=0.5)
@@ -197,22 +208,37 @@ def test_clean_calibration_is_exact(clean, motion):
 
 def test_realistic_calibration(realistic, motion):
     """AHRS noise, a 40 ms clock offset, OpenPose-like keypoints and a pelvis strap off by
-    a few degrees. The strap's yaw e is unobservable from a T-pose: the heading alignment and
-    every mounting are off by Rz(-e), and bones come out as Rz(-e) R_world_bone Rz(e)."""
+    a few degrees. The strap's yaw e is unobservable from a T-pose; the pelvis axis (+x,
+    given by the simulator) is off by e, the camera's view of the motion is not: the heading
+    comes from the camera, and the alignment and mountings come out right to about the
+    camera's fit of the hold (its yaw is good to ~1 deg) and the AHRS error."""
     sim, cal = realistic
     truth = sim.imu_truth
     e = float(yaw_of(truth.R_bone_sensor["pelvis"]))
     assert abs(np.rad2deg(e)) < 15.0  # the strap jitter is 5 deg (1 sigma per axis)
-    # the AHRS error is slow (0.25 s): a 1 s hold averages only a few independent samples of
-    # its 0.3-0.5 deg, so the alignment keeps about that much
-    assert angle_deg(rotation_z(-e) @ truth.R_world_imuworld, cal.R_world_imuworld) < 1.5
-    assert angle_deg(truth.R_world_imuworld, cal.R_world_imuworld) < abs(np.rad2deg(e)) + 1.5
+    assert cal.report["heading_source"] == "camera"
+    assert angle_deg(truth.R_world_imuworld, cal.R_world_imuworld) < 2.5
     for sensor, R in truth.R_bone_sensor.items():
-        assert angle_deg(rotation_z(-e) @ R, cal.R_bone_sensor[sensor]) < 1.5, sensor
-    errors = bone_errors_deg(cal, sim, motion, conjugate_yaw_rad=e)
-    assert np.median(errors) < 1.5  # the slow AHRS error again
+        assert angle_deg(R, cal.R_bone_sensor[sensor]) < 3.0, sensor
+    errors = bone_errors_deg(cal, sim, motion)
+    assert np.median(errors) < 2.5
+    assert np.percentile(errors, 95) < 3.5
+    # without the camera's heading, the axis: off by the strap's yaw, bones come out as
+    # Rz(-e) R_world_bone Rz(e) (the AHRS error is slow, 0.25 s: a 1 s hold averages only a
+    # few independent samples of its 0.3-0.5 deg, so the alignment keeps about that much)
+    # (and the body taken as it is, fit_body=False: see the root below)
+    by_axis = calibrate(sim.recording, motion.skeleton, heading_from_camera=False,
+                        fit_body=False)
+    assert angle_deg(rotation_z(-e) @ truth.R_world_imuworld, by_axis.R_world_imuworld) < 1.5
+    errors = bone_errors_deg(by_axis, sim, motion, conjugate_yaw_rad=e)
+    assert np.median(errors) < 1.5
     assert np.percentile(errors, 95) < 2.5
+    # the root: the body's proportions fitted on top of the true ones are free parameters
+    # that cost some depth along the camera's ray (measured on seeds 0, 1, 2: 5.1, 2.2, 3.5
+    # cm fitted against 3.6, 0.5, 1.9 cm with the true body taken as it is)
     position_m, rotation_deg = root_errors(cal, motion)
+    assert position_m < 0.07 and rotation_deg < 3.0
+    position_m, rotation_deg = root_errors(by_axis, motion)
     assert position_m < 0.05 and rotation_deg < 3.0
     assert abs(cal.clock_offset_s - truth.clock_offset_s) < 3e-3
     assert truth.clock_offset_s == pytest.approx(0.040)

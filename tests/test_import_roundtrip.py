@@ -40,6 +40,7 @@ from write_xsens import (
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.results import metrics
 from fgposer.estimator.run import Estimator
+from fgposer.geometry import yaw_of
 from fgposer.imu import load_sensor_layout
 from fgposer.io.importer import import_recording
 from fgposer.io.openpose import write_openpose_json
@@ -59,6 +60,7 @@ TPOSE_S = 3.0
 RATE_HZ = 60.0  # the noise profile's IMU and camera rate
 CAMERA = "cam0"
 MPJPE_RATIO = 1.15  # the acceptance criterion: within 15 % of the direct run
+HEADING_TOL_DEG = 3.0  # the imported take's heading against the truth
 
 # How the take differs from the raw simulation, so that the clocks are really exercised:
 # each sensor loses its first samples (the sensors start at different times; the earliest,
@@ -276,7 +278,7 @@ def test_imported_take_estimates_as_well_as_the_direct_run(fmt, take, camera_fil
         tmp_path / "recording", rec.subject.height_m, **source,
         keypoints=[f"openpose:{camera_files['openpose']}@{CAMERA}"],
         calibration=camera_files["calibration"], fps=RATE_HZ,
-        reference="pelvis", heading_axis="+x")
+        reference="pelvis")
     imported = load_recording(tmp_path / "recording")
     assert sorted(report.left_out) == left_out
 
@@ -338,6 +340,16 @@ def test_imported_take_estimates_as_well_as_the_direct_run(fmt, take, camera_fil
           f"{take['direct_s']:.1f} s); import warnings {report.warnings}")
     # the foot stamp is found where the direct run found it (for the .sto, given at import)
     assert offset_ms == pytest.approx(expected_ms, abs=2.0)
+    # no heading axis given: the heading comes from the camera's view of the motion, as the
+    # direct run's does, within a few degrees of the truth (the camera's fit of the hold)
+    truth_deg = np.rad2deg(yaw_of(take["sim"].imu_truth.R_world_imuworld))
+    for label, calibration in (("import", est.calibration), ("direct", direct.calibration)):
+        error_deg = (np.rad2deg(yaw_of(calibration.R_world_imuworld)) - truth_deg + 180) % 360 \
+            - 180
+        print(f"{fmt} {label}: heading from {calibration.report['heading_source']}, "
+              f"{error_deg:+.2f} deg from the truth")
+        assert calibration.report["heading_source"] == "camera", (label, calibration.report)
+        assert abs(error_deg) < HEADING_TOL_DEG, (label, error_deg)
     if fmt == "sto":
         # What a .sto cannot hold costs accuracy by itself: no accelerations (no foot stamp,
         # a contact gate on orientations only, a hold detected from rotations alone). The

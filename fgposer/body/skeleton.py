@@ -25,7 +25,7 @@ an axial vector).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +97,8 @@ class Skeleton:
         rom_rad: (D, 2) normal range of motion [min, max] per DoF, rad.
         landmarks: name -> (segment joint index, offset (3,) m in that bone frame).
         height_m: standing height the dimensions were built for.
+        body_scales: the proportions applied on top of the height-based ones
+            (:meth:`with_body_scales`, ``BODY_SCALES``): name -> factor; empty for none.
     """
 
     joint_names: tuple[str, ...]
@@ -109,6 +111,7 @@ class Skeleton:
     rom_rad: np.ndarray
     landmarks: dict[str, tuple[int, np.ndarray]]
     height_m: float
+    body_scales: dict[str, float] = field(default_factory=dict)
     # derived, filled in __post_init__
     ancestor: np.ndarray = field(init=False, repr=False)  # (J, J) bool: [s, j] j moves s
     dof_slices: tuple[slice, ...] = field(init=False, repr=False)  # per joint, into q
@@ -199,6 +202,36 @@ class Skeleton:
             height_m=float(height_m),
         )
 
+    def with_body_scales(self, scales: dict[str, float]) -> Skeleton:
+        """This body with its proportions scaled (``BODY_SCALES``: name -> factor, each a
+        positive number; a name left out keeps its factor 1). The factors multiply this
+        body's dimensions and are recorded, composed with any already applied, in
+        ``body_scales`` (so ``Skeleton.from_height(h).with_body_scales(s)`` is rebuilt from h
+        and s alone). Segment lengths, widths and the points the scaled bones carry change;
+        the feet do not, so the standing root height follows the legs."""
+        unknown = sorted(set(scales) - set(BODY_SCALES))
+        if unknown:
+            raise FgposerError(f"body scales {unknown}: expected names among "
+                               f"{', '.join(BODY_SCALES)}")
+        for name, value in scales.items():
+            if not np.isfinite(value) or value <= 0:
+                raise FgposerError(f"body scale {name!r}: expected a positive factor, got "
+                                   f"{value!r}")
+        offsets = self.offsets.copy()
+        landmarks = dict(self.landmarks)
+        for name, value in scales.items():
+            for joint, axes in _BODY_SCALE_OFFSETS[name]:
+                offsets[self.joint_names.index(joint), list(axes)] *= value
+            for bone in _BODY_SCALE_BONES.get(name, ()):
+                j = self.joint_names.index(bone)
+                for lm, (segment, offset) in landmarks.items():
+                    if segment == j:
+                        landmarks[lm] = (segment, offset * value)
+        composed = dict(self.body_scales)
+        for name, value in scales.items():
+            composed[name] = float(composed.get(name, 1.0) * value)
+        return replace(self, offsets=offsets, landmarks=landmarks, body_scales=composed)
+
     # ------------------------------------------------------------------ queries
 
     @property
@@ -233,6 +266,13 @@ class Skeleton:
                 chain = self.ancestor[segment]
                 lowest = min(lowest, offset[2] + self.offsets[chain, 2].sum())
         return float(-lowest)
+
+    def stature(self) -> float:
+        """Standing height (m) of the top of the head, soles on z = 0, in the T-pose: the
+        subject's height as measured (``height_m`` for the height's own proportions)."""
+        segment, offset = self.landmarks["head_top"]
+        chain = self.ancestor[segment]
+        return float(self.standing_root_height() + offset[2] + self.offsets[chain, 2].sum())
 
     def points(self, names: list[str] | tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         """Segment indices (N,) and bone-frame offsets (N, 3) m of named landmarks."""
@@ -276,6 +316,47 @@ class Skeleton:
                    if _side(n) is None and n.endswith(("lateral_bend", "rotation"))]
         out[..., midline] *= -1.0
         return out
+
+
+# The body's proportions a calibration can fit (``Skeleton.with_body_scales``), left and right
+# alike: each scales some components of some joints' offsets (joint, axes) and the points on
+# some bones. "trunk" is the pelvis to the neck's base and the shoulders' height on it,
+# "head" the neck and the face, "shoulder_width" and "hip_width" the lateral offsets.
+_X, _Y, _Z, _XYZ = (0,), (1,), (2,), (0, 1, 2)
+_BODY_SCALE_OFFSETS: dict[str, tuple[tuple[str, tuple[int, ...]], ...]] = {
+    "thigh": (("l_knee", _XYZ), ("r_knee", _XYZ)),
+    "shank": (("l_ankle", _XYZ), ("r_ankle", _XYZ)),
+    "trunk": (("spine1", _XYZ), ("spine2", _XYZ), ("spine3", _XYZ), ("neck", _XYZ),
+              ("l_clavicle", _Z), ("r_clavicle", _Z)),
+    "head": (("head", _XYZ),),
+    "upper_arm": (("l_elbow", _XYZ), ("r_elbow", _XYZ)),
+    "forearm": (("l_wrist", _XYZ), ("r_wrist", _XYZ)),
+    "shoulder_width": (("l_clavicle", _Y), ("r_clavicle", _Y), ("l_shoulder", _Y),
+                       ("r_shoulder", _Y)),
+    "hip_width": (("l_hip", _Y), ("r_hip", _Y)),
+}
+# ... and the points on these bones (the trunk's neck base is on spine3, the face on the head)
+_BODY_SCALE_BONES: dict[str, tuple[str, ...]] = {
+    "thigh": ("l_hip", "r_hip"), "shank": ("l_knee", "r_knee"), "trunk": ("spine3",),
+    "head": ("head",),
+    "upper_arm": ("l_shoulder", "r_shoulder"), "forearm": ("l_elbow", "r_elbow"),
+}
+BODY_SCALES: tuple[str, ...] = tuple(_BODY_SCALE_OFFSETS)
+
+
+def body_scales_between(base: Skeleton, other: Skeleton) -> dict[str, float]:
+    """The ``BODY_SCALES`` that take ``base`` nearest to ``other``: per name, the ratio of the
+    summed lengths of the offset components it scales (both sides). For comparing a fitted
+    body with a known one (e.g. a simulated figure's)."""
+    out = {}
+    for name, parts in _BODY_SCALE_OFFSETS.items():
+        mine = theirs = 0.0
+        for joint, axes in parts:
+            j = base.joint_names.index(joint)
+            mine += float(np.linalg.norm(base.offsets[j, list(axes)]))
+            theirs += float(np.linalg.norm(other.offsets[j, list(axes)]))
+        out[name] = theirs / mine if mine > 0 else 1.0
+    return out
 
 
 def _rest_offsets(height_m: float) -> np.ndarray:

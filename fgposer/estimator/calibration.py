@@ -43,10 +43,13 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
+from fgposer.body.skeleton import BODY_SCALES
 from fgposer.camera import Camera, ray_plane_z
 from fgposer.constants import GRAVITY_M_S2
 from fgposer.errors import FgposerError
-from fgposer.estimator.heading import subject_heading
+from fgposer.estimator import gait
+from fgposer.estimator.camera_heading import camera_heading
+from fgposer.estimator.heading import HeadingChoice, axis_heading, choose_heading
 from fgposer.estimator.poses import (
     ARM_SEGMENTS,
     POSES,
@@ -87,6 +90,15 @@ MIN_KEYPOINT_CONF = 0.3  # a detection counts in the T-pose fit above this confi
 MIN_KEYPOINT_FRACTION = 0.5  # ... and a keypoint is used if it counts in this share of frames
 MIN_KEYPOINTS = 4  # fewer usable keypoints: the pose is not determined robustly
 N_INITIAL_HEADINGS = 8
+# the body's proportions fitted to the hold (initial_root_pose, fit_body): each of
+# body.skeleton.BODY_SCALES within these bounds (the simulated figures of our BVH families
+# reach 0.75 on the upper arm and 1.2 on the shank against their heights' proportions;
+# fgposer.sim.retarget clips at 0.7-1.4 too), and under a prior on log(scale) of this SD,
+# weighted so that one SD costs as much as a keypoint whose hold median is off by
+# BODY_SCALE_PRIOR_PX (the median of ~1 s of detections is good to a few px)
+BODY_SCALE_BOUNDS = (0.7, 1.4)
+BODY_SCALE_PRIOR_SD = 0.15
+BODY_SCALE_PRIOR_PX = 3.0
 # REPROJECTION_SCALE_PX (the fit's Cauchy scale): fgposer.estimator.sync
 
 
@@ -103,6 +115,10 @@ class Calibration:
             the subject's hold frame on the floor).
         hold_window_s: (start, end) of the still hold used, s, camera clock.
         pose: the pose held, "tpose" or "npose" (``fgposer.estimator.poses``).
+        skeleton: the body the calibration fitted to the camera's view of the hold (the
+            given skeleton with ``body_scales``, ``initial_root_pose``), which the estimator
+            uses when it is not given one; None when nothing was fitted (no camera, or
+            ``fit_body=False``).
         report: numbers for the user: ``hold_source``, ``pose_source``, ``heading_source``,
             ``heading_imuworld_deg``, ``heading_deg``, ``root_position_m``,
             ``reprojection_rms_px``, ``sync_method``, ``clock_offset_ms``, ``stamp_camera_s``,
@@ -117,6 +133,7 @@ class Calibration:
     hold_window_s: tuple[float, float]
     pose: str
     report: dict
+    skeleton: Skeleton | None = None
 
     def R_world_bone(self, sensor: str, R_imuworld_sensor: np.ndarray) -> np.ndarray:
         """Bone orientations (..., 3, 3) measured by ``sensor`` from its orientations
@@ -395,7 +412,7 @@ def calibrate_mountings(
         R_imuworld_sensor_hold: sensor -> (3, 3) mean orientation in the hold
             (:func:`mean_orientations`).
         reference: the sensor on the pelvis.
-        psi_rad: the subject's heading in the IMU world (``heading.subject_heading``); None:
+        psi_rad: the subject's heading in the IMU world (``heading.choose_heading``); None:
             the rotation about z closest to the reference's orientation (the reference
             strapped x forward, z up).
         R_pelvis_bone: sensor -> (3, 3) its bone relative to the pelvis in the pose held
@@ -449,80 +466,181 @@ def tpose_detections(track: KeypointTrack, window_s: tuple[float, float],
     return median, used
 
 
+def _pose_points(skeleton: Skeleton, layout: str, pose: str, used: np.ndarray) -> np.ndarray:
+    """The used keypoints (K, 3) m of ``skeleton`` in ``pose``, root at the origin, heading
+    0."""
+    segments, offsets = skeleton.keypoints(layout)
+    return forward_kinematics(skeleton, np.eye(4), pose_angles(skeleton, pose)
+                              ).points_world(segments, offsets)[used]
+
+
+def _body_basis(skeleton: Skeleton, layout: str, pose: str,
+                used: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """The pose's points and the standing root height as functions of the ``BODY_SCALES``:
+    p(s) = p1 + sum_k (s_k - 1) P_k and h(s) = h1 + sum_k (s_k - 1) H_k, exactly (every
+    offset component a scale touches is multiplied by it alone, the bones' rotations do not
+    depend on the lengths, and the lowest sole point stays the same one). Returns p1 (K, 3),
+    h1, P (S, K, 3), H (S,)."""
+    p1 = _pose_points(skeleton, layout, pose, used)
+    h1 = skeleton.standing_root_height()
+    P, H = [], []
+    for name in BODY_SCALES:
+        doubled = skeleton.with_body_scales({name: 2.0})
+        P.append(_pose_points(doubled, layout, pose, used) - p1)
+        H.append(doubled.standing_root_height() - h1)
+    return p1, h1, np.array(P), np.array(H)
+
+
+def _mixed_loss(n_robust: int, scale: float):
+    """A least_squares loss: Cauchy (soft margin ``scale``) on the first ``n_robust``
+    residuals (the keypoints), plain squares on the rest (the body's prior)."""
+    c2 = scale * scale
+
+    def rho(z: np.ndarray) -> np.ndarray:
+        out = np.empty((3, len(z)))
+        out[0], out[1], out[2] = z, 1.0, 0.0
+        a = z[:n_robust] / c2
+        out[0, :n_robust] = c2 * np.log1p(a)
+        out[1, :n_robust] = 1.0 / (1.0 + a)
+        out[2, :n_robust] = -1.0 / (c2 * (1.0 + a) ** 2)
+        return out
+
+    return rho
+
+
 def initial_root_pose(
     track: KeypointTrack, camera: Camera, skeleton: Skeleton, window_s: tuple[float, float],
-    pose: str = "tpose",
+    pose: str = "tpose", fit_body: bool = False,
 ) -> tuple[np.ndarray, dict]:
-    """The root pose T_world_pelvis0 (4, 4) of the calibration hold, seen by one camera.
+    """The root pose T_world_pelvis0 (4, 4) of the calibration hold, seen by one camera, and
+    (``fit_body``) the body's proportions.
 
     The subject stands upright with soles on the floor, so T = [Rz(psi0), (x, y, h)] with
     h = ``skeleton.standing_root_height()``. (x, y, psi0) minimise the Cauchy-robust reprojection
-    error (scale ``REPROJECTION_SCALE_PX``) of the T-pose keypoints against their median
+    error (scale ``REPROJECTION_SCALE_PX``) of the pose's keypoints against their median
     detections over the hold (:func:`tpose_detections`), from ``N_INITIAL_HEADINGS`` headings
     with xy from the ankle rays cut with the plane z = ankle height; the best fit is kept.
+
+    With ``fit_body`` the ``BODY_SCALES`` (leg, trunk, arm segments, shoulder and hip widths:
+    ``Skeleton.with_body_scales``) are then fitted jointly with (x, y, psi0), from the two
+    best headings, within ``BODY_SCALE_BOUNDS`` and under a prior that holds each near 1
+    (``BODY_SCALE_PRIOR_SD``): the soles on the floor fix the depth, so the body's metric
+    size is seen, and h follows the fitted legs. A body whose proportions are not the
+    height's (issue 24: limbs 10-25 % off) otherwise fits to 2-3 % of the image height with
+    the root 10-35 cm off; fitted, to the detector's noise.
 
     Args:
         track: the camera's detections (camera clock); camera: its calibration (world frame).
         window_s: the hold, s, camera clock.
         pose: the pose held, "tpose" or "npose" (``poses.POSES``).
+        fit_body: fit the body's proportions too.
 
     Returns:
         T_world_pelvis0 (4, 4), world frame, m; a report: ``heading_deg``,
         ``root_position_m``, ``reprojection_rms_px`` (RMS of the 2D error over the keypoints
-        used), ``keypoints_used``, ``frames``.
+        used), ``reprojection_cost`` (the fit's robust cost, prior included),
+        ``reprojection_max_px``, ``reprojection_px`` (keypoint name -> its error),
+        ``keypoints_used``, ``frames`` and, with ``fit_body``, ``body_scales`` (name ->
+        factor on ``skeleton``) and ``body_scales_at_bound`` (the names stopped by a bound).
     """
     uv_obs, used = tpose_detections(track, window_s)
-    names = LAYOUTS[track.layout].landmarks
     if used.sum() < MIN_KEYPOINTS:
         raise FgposerError(
             f"initial_root_pose: only {int(used.sum())} keypoints of camera {camera.name!r} are "
             f"detected with conf > {MIN_KEYPOINT_CONF} in {MIN_KEYPOINT_FRACTION:.0%} of the "
             f"hold's frames [{window_s[0]:.2f}, {window_s[1]:.2f}] s; need {MIN_KEYPOINTS}")
-    h = skeleton.standing_root_height()
-    segments, offsets = skeleton.keypoints(track.layout)
-    # the pose's points with the root at (0, 0, h), heading 0: a root at (x, y, h) with
-    # heading psi puts them at Rz(psi) p0 + (x, y, 0)
-    p0 = forward_kinematics(skeleton, _root_pose(0.0, 0.0, 0.0, h),
-                            pose_angles(skeleton, pose)).points_world(segments, offsets)[used]
+    names = LAYOUTS[track.layout].landmarks
+    if fit_body:
+        p1, h1, P, H = _body_basis(skeleton, track.layout, pose, used)
+    else:
+        p1, h1 = _pose_points(skeleton, track.layout, pose, used), skeleton.standing_root_height()
+        P, H = np.zeros((0, len(p1), 3)), np.zeros(0)
     uv_obs = uv_obs[used]
+    n_s = len(H)
+
+    # params: x, y, psi, then the scales: a root at (x, y, h(s)) with heading psi puts the
+    # pose's points at Rz(psi) p(s) + (x, y, h(s))
+    def body(params: np.ndarray) -> tuple[np.ndarray, float]:
+        if len(params) == 3:  # the scales at 1
+            return p1, h1
+        ds = params[3:] - 1.0
+        return p1 + np.tensordot(ds, P, axes=1), h1 + float(ds @ H)
 
     def points(params: np.ndarray) -> np.ndarray:
-        x, y, psi = params
-        return p0 @ rotation_z(psi).T + np.array([x, y, 0.0])
+        p, h = body(params)
+        return p @ rotation_z(params[2]).T + np.array([params[0], params[1], h])
 
     def residual(params: np.ndarray) -> np.ndarray:
-        return (camera.project(points(params))[0] - uv_obs).ravel()
+        r = (camera.project(points(params))[0] - uv_obs).ravel()
+        if len(params) == 3:
+            return r
+        prior = BODY_SCALE_PRIOR_PX * np.log(params[3:]) / BODY_SCALE_PRIOR_SD
+        return np.concatenate([r, prior])
 
     def jacobian(params: np.ndarray) -> np.ndarray:
         p = points(params)
         _, _, uv_D_p = camera.project_with_jacobian(p)
-        p_D_params = np.zeros((len(p), 3, 3))
+        k = len(params)
+        p_D_params = np.zeros((len(p), 3, k))
         p_D_params[:, 0, 0] = p_D_params[:, 1, 1] = 1.0
         rel = p - np.array([params[0], params[1], 0.0])
         p_D_params[:, 0, 2], p_D_params[:, 1, 2] = -rel[:, 1], rel[:, 0]  # z x rel
-        return (uv_D_p @ p_D_params).reshape(-1, 3)
+        if k > 3:
+            R = rotation_z(params[2])
+            p_D_params[:, :, 3:] = np.einsum("ij,skj->kis", R, P)
+            p_D_params[:, 2, 3:] += H
+        J = (uv_D_p @ p_D_params).reshape(-1, k)
+        if k == 3:
+            return J
+        prior = np.zeros((n_s, k))
+        prior[:, 3:] = np.diag(BODY_SCALE_PRIOR_PX / (BODY_SCALE_PRIOR_SD * params[3:]))
+        return np.vstack([J, prior])
 
-    xy0 = _xy_from_ankles(camera, uv_obs, p0, [names[i] for i in np.flatnonzero(used)])
-    best = None
+    xy0 = _xy_from_ankles(camera, uv_obs, p1 + np.array([0.0, 0.0, h1]),
+                          [names[i] for i in np.flatnonzero(used)])
+    fits = []
     for psi in np.arange(N_INITIAL_HEADINGS) * (2.0 * np.pi / N_INITIAL_HEADINGS):
         start = np.array([*xy0, psi])
-        fit = least_squares(residual, start, jac=jacobian, loss="cauchy",
-                            f_scale=REPROJECTION_SCALE_PX, x_scale=[1.0, 1.0, 1.0])
-        if best is None or fit.cost < best.cost:
-            best = fit
-    x, y, psi = best.x
+        fits.append(least_squares(residual, start, jac=jacobian, loss="cauchy",
+                                  f_scale=REPROJECTION_SCALE_PX, x_scale=[1.0, 1.0, 1.0]))
+    fits.sort(key=lambda f: f.cost)
+    best = fits[0]
+    if fit_body:
+        # the joint fit from the best heading and the best one well away from it
+        starts = [fits[0]] + [f for f in fits[1:] if abs(np.arctan2(
+            np.sin(f.x[2] - fits[0].x[2]), np.cos(f.x[2] - fits[0].x[2]))) > np.deg2rad(20)][:1]
+        lo, hi = BODY_SCALE_BOUNDS
+        joint = []
+        for f in starts:
+            start = np.concatenate([f.x, np.ones(n_s)])
+            joint.append(least_squares(
+                residual, start, jac=jacobian, loss=_mixed_loss(2 * len(uv_obs),
+                                                               REPROJECTION_SCALE_PX),
+                bounds=(np.r_[-np.inf, -np.inf, -np.inf, np.full(n_s, lo)],
+                        np.r_[np.inf, np.inf, np.inf, np.full(n_s, hi)]),
+                x_scale=np.r_[1.0, 1.0, 1.0, np.full(n_s, 0.1)]))
+        best = min(joint, key=lambda f: f.cost)
+    x, y, psi = best.x[:3]
     psi = float(np.arctan2(np.sin(psi), np.cos(psi)))
-    T = _root_pose(float(x), float(y), psi, h)
-    error_px = np.linalg.norm(residual(best.x).reshape(-1, 2), axis=-1)
+    T = _root_pose(float(x), float(y), psi, body(best.x)[1])
+    error_px = np.linalg.norm(residual(best.x)[:2 * len(uv_obs)].reshape(-1, 2), axis=-1)
+    kp_names = [track.names[i] for i in np.flatnonzero(used)]
     report = {
         "heading_deg": float(np.rad2deg(psi)),
         "root_position_m": [float(v) for v in T[:3, 3]],
         "reprojection_rms_px": float(np.sqrt(np.mean(error_px**2))),
         "reprojection_cost": float(best.cost),
         "reprojection_max_px": float(error_px.max()),
+        "reprojection_px": {n: float(e) for n, e in zip(kp_names, error_px, strict=True)},
         "keypoints_used": int(used.sum()),
         "frames": int(((track.t_s >= window_s[0]) & (track.t_s <= window_s[1])).sum()),
     }
+    if fit_body:
+        scales = best.x[3:]
+        report["body_scales"] = {n: float(s) for n, s in zip(BODY_SCALES, scales, strict=True)}
+        report["body_scales_at_bound"] = [
+            n for n, s in zip(BODY_SCALES, scales, strict=True)
+            if s <= BODY_SCALE_BOUNDS[0] + 1e-3 or s >= BODY_SCALE_BOUNDS[1] - 1e-3]
     return T, report
 
 
@@ -551,12 +669,14 @@ MIN_POSE_COST_RATIO = 1.5
 
 
 def _root_from_camera(rec: Recording, skeleton: Skeleton, camera: str | None,
-                      window_s: tuple[float, float], pose: str) -> tuple[np.ndarray, dict]:
-    """T_world_pelvis0 and its report: fitted to the camera's hold keypoints, or (without a
-    camera) the subject's own hold frame, root above the origin, heading 0."""
+                      window_s: tuple[float, float], pose: str,
+                      fit_body: bool = False) -> tuple[np.ndarray, dict]:
+    """T_world_pelvis0 and its report: fitted to the camera's hold keypoints (with
+    ``fit_body``, the body's proportions too), or (without a camera) the subject's own hold
+    frame, root above the origin, heading 0."""
     if camera is not None:
         T0, report = initial_root_pose(rec.keypoints[camera], rec.cameras[camera], skeleton,
-                                       window_s, pose)
+                                       window_s, pose, fit_body=fit_body)
         return T0, report
     T0 = _root_pose(0.0, 0.0, 0.0, skeleton.standing_root_height())
     return T0, {"heading_deg": 0.0, "root_position_m": [float(v) for v in T0[:3, 3]],
@@ -565,9 +685,12 @@ def _root_from_camera(rec: Recording, skeleton: Skeleton, camera: str | None,
 
 def _resolve_pose(rec: Recording, skeleton: Skeleton, pose: str, camera: str | None,
                   window_s: tuple[float, float], reference: str,
-                  R_hold: dict[str, np.ndarray], walking_imu_s) -> tuple[str, dict, list]:
-    """The pose held: as given, else told by the camera's fit or the arms' swing
-    (``poses``). Returns (pose, report, warnings)."""
+                  R_hold: dict[str, np.ndarray], walking_imu_s,
+                  fit_body: bool = False) -> tuple[str, dict, list]:
+    """The pose held: as given, else told by the camera's fit (each pose's with the body's
+    proportions fitted too, with ``fit_body``: a body off its height's proportions must not
+    make the wrong pose fit better) or the arms' swing (``poses``). Returns (pose, report,
+    warnings)."""
     if pose != "auto":
         if pose not in POSES:
             raise FgposerError(f"calibration pose {pose!r}: expected auto or one of "
@@ -579,7 +702,7 @@ def _resolve_pose(rec: Recording, skeleton: Skeleton, pose: str, camera: str | N
         for candidate in POSES:
             try:
                 costs[candidate] = _root_from_camera(rec, skeleton, camera, window_s,
-                                                     candidate)[1]["reprojection_cost"]
+                                                     candidate, fit_body)[1]["reprojection_cost"]
             except ValueError:
                 break
         if len(costs) == len(POSES):
@@ -603,14 +726,22 @@ def _resolve_pose(rec: Recording, skeleton: Skeleton, pose: str, camera: str | N
 
 def _hold_calibration(rec: Recording, skeleton: Skeleton, window_s: tuple[float, float],
                       clock_offset_s: float, reference: str, camera: str | None,
-                      psi_rad: float, pose: str):
-    """Mountings, heading alignment and root pose for one hold, clock offset and pose."""
+                      psi_rad: float, pose: str, fit_body: bool = False):
+    """Mountings, heading alignment, root pose and (``fit_body``, with a camera) the body
+    fitted to the hold (``initial_root_pose``), for one hold, clock offset and pose.
+    Returns (R_world_imuworld, R_bone_sensor, T_world_pelvis0, report, the fitted Skeleton
+    or None)."""
     R_hold = mean_orientations(rec, window_s, clock_offset_s)
     R_pb = pelvis_bone_rotations(skeleton, pose)
     R_pelvis_bone = {s: R_pb[skeleton.joint_index(rec.imus[s].segment)] for s in R_hold}
     R_imuworld_pelvis0, R_bone_sensor = calibrate_mountings(R_hold, reference, psi_rad,
                                                             R_pelvis_bone)
-    T0, report = _root_from_camera(rec, skeleton, camera, window_s, pose)
+    T0, report = _root_from_camera(rec, skeleton, camera, window_s, pose, fit_body)
+    body = (skeleton.with_body_scales(report["body_scales"]) if "body_scales" in report
+            else None)
+    if body is not None:
+        report["body_stature_m"] = body.stature()
+        report["given_stature_m"] = skeleton.stature()
     R_world_imuworld = rotation_z(yaw_of(T0[:3, :3])) @ R_imuworld_pelvis0.T
     motion = hold_motion_deg(rec, window_s, clock_offset_s, R_hold)
     sensors = {}
@@ -621,7 +752,7 @@ def _hold_calibration(rec: Recording, skeleton: Skeleton, window_s: tuple[float,
             "tilt_deg": float(np.rad2deg(np.arccos(np.clip(R_hold[sensor][2, 2], -1, 1)))),
             "hold_motion_deg": motion[sensor]}
     report["sensors"] = sensors
-    return R_world_imuworld, R_bone_sensor, T0, report
+    return R_world_imuworld, R_bone_sensor, T0, report, body
 
 
 MAX_HOLD_MOTION_DEG = 3.0  # a sensor moving more than this (RMS) during the hold: a warning
@@ -632,6 +763,11 @@ MAX_HOLD_MOTION_REFUSE_DEG = 10.0  # ... more than this: no calibration
 # in doubt, above REFUSE the camera calibration, the detections or the pose are wrong
 DOUBTFUL_REPROJECTION_SHARE = 0.025
 REFUSE_REPROJECTION_SHARE = 0.06
+# the body fitted to the hold (initial_root_pose, fit_body) standing more than this share
+# taller or shorter than the skeleton given (the subject's height): doubtful, the height or
+# the camera's calibration is wrong (a focal length 20 % off fits a body ~10 % off; the
+# simulated BVH figures stand 5-7 % above the height their recordings give)
+MAX_STATURE_CHANGE = 0.10
 
 
 def _hold_quality(rec: Recording, report: dict, camera: str | None) -> dict:
@@ -649,6 +785,15 @@ def _hold_quality(rec: Recording, report: dict, camera: str | None) -> dict:
     out = {"hold_motion_deg_max": motion[worst], "reprojection_rms_px": None,
            "reprojection_share": None, "verdict": "good"}
     rms = report.get("reprojection_rms_px")
+    doubts = []
+    if camera is not None and report.get("body_stature_m") is not None:
+        fitted, given = report["body_stature_m"], report["given_stature_m"]
+        out["body_stature_ratio"] = fitted / given
+        if abs(fitted / given - 1.0) > MAX_STATURE_CHANGE:
+            doubts.append(
+                f"the body fitted to camera {camera}'s view of the hold stands {fitted:.2f} m, "
+                f"{fitted / given:.2f} times the subject's {given:.2f} m: the height given or "
+                f"the camera's calibration (its focal length) is wrong")
     if camera is not None and rms is not None:
         height = rec.cameras[camera].height_px
         share = float(rms) / height
@@ -660,9 +805,76 @@ def _hold_quality(rec: Recording, report: dict, camera: str | None) -> dict:
                 f"to about 1%): the camera calibration, the detections or the pose held "
                 f"(--pose) is wrong")
         if share > DOUBTFUL_REPROJECTION_SHARE:
-            out["verdict"] = (f"camera {camera}'s keypoints fit the hold pose to {rms:.0f} px "
-                              f"RMS ({100 * share:.1f}% of the image height, a good hold ~1%)")
+            doubts.append(f"camera {camera}'s keypoints fit the hold pose to {rms:.0f} px "
+                          f"RMS ({100 * share:.1f}% of the image height, a good hold ~1%); "
+                          f"{_likely_reason(report)}")
+    if doubts:
+        out["verdict"] = "; and ".join(doubts)
     return out
+
+
+# keypoints whose error names the likely reason of a doubtful hold fit
+_ARM_KEYPOINTS = ("elbow", "wrist")
+_LEG_KEYPOINTS = ("knee", "ankle", "heel", "toe")
+
+
+def _likely_reason(report: dict) -> str:
+    """A doubtful hold fit's likely reason, from where its error is: the arms (not in the
+    pose held), the legs (feet off the floor, or the camera's floor), a body beyond the
+    fit's bounds, or everywhere (the camera calibration or the detections)."""
+    errors = report.get("reprojection_px") or {}
+    worst = sorted(errors, key=errors.get, reverse=True)[:3]
+    named = ", ".join(f"{n} {errors[n]:.0f} px" for n in worst)
+    total = sum(e * e for e in errors.values()) or 1.0
+    share = {kind: sum(e * e for n, e in errors.items() if any(k in n.lower() for k in parts))
+             / total for kind, parts in (("arms", _ARM_KEYPOINTS), ("legs", _LEG_KEYPOINTS))}
+    if share["arms"] > 0.6:
+        return (f"the error is in the arms ({named}): were they held as in the pose "
+                f"assumed (--pose tpose or npose)?")
+    if share["legs"] > 0.6:
+        return (f"the error is in the legs ({named}): the feet off the floor, or the "
+                f"camera's floor (its extrinsics) off")
+    bound = report.get("body_scales_at_bound") or []
+    if bound:
+        scales = report.get("body_scales", {})
+        return (f"the body's proportions reach the fit's bounds ("
+                f"{', '.join(f'{n} {scales.get(n, 1.0):.2f}' for n in bound)} of the "
+                f"height's, bounds {BODY_SCALE_BOUNDS[0]:g}-{BODY_SCALE_BOUNDS[1]:g}): check "
+                f"the subject's height; worst keypoints {named}")
+    if "body_scales" not in report:
+        return (f"worst keypoints {named}; the body's proportions were not fitted (a "
+                f"skeleton given as it is): are they the subject's?")
+    return f"the error is spread ({named}): check the camera calibration and the detections"
+
+
+def _provisional_psi(reference: str, R_hold: dict[str, np.ndarray], axis_spec: str | None,
+                     walk: gait.WalkingHeading | None) -> float:
+    """psi from the sources other than the camera, for the first pass over the hold (the
+    root pose and body fit do not depend on it); the reference's yaw when none is usable."""
+    try:
+        return choose_heading(reference, R_hold[reference], axis_spec, walk).psi_rad
+    except FgposerError:
+        return float(yaw_of(R_hold[reference]))
+
+
+def _choose_heading(rec: Recording, skeleton: Skeleton, camera: str | None,
+                    window_s: tuple[float, float], clock_offset_s: float, reference: str,
+                    pose: str, axis_spec: str | None, walk: gait.WalkingHeading | None,
+                    T0: np.ndarray) -> HeadingChoice:
+    """psi from every source at hand (``heading.choose_heading``), the camera's heading
+    (``camera_heading``) scored on the hold's root pose T0 (4, 4) and body ``skeleton``:
+    R_world_imuworld = Rz(yaw(T0) - psi), so psi = yaw(T0) - Y."""
+    R_hold = mean_orientations(rec, window_s, clock_offset_s)
+    camera_psi, camera_report = None, None
+    if camera is not None:
+        found = camera_heading(rec.imus, rec.keypoints[camera], rec.cameras[camera], skeleton,
+                               T0, pose_angles(skeleton, pose), R_hold, window_s,
+                               clock_offset_s)
+        if found is not None:
+            camera_psi = float(yaw_of(T0[:3, :3])) - found.yaw_rad
+            camera_report = found.report()
+    return choose_heading(reference, R_hold[reference], axis_spec, walk, camera_psi,
+                          camera_report)
 
 
 def calibrate(
@@ -674,6 +886,8 @@ def calibrate(
     min_hold_s: float = 1.0,
     pose: str | None = None,
     heading_axis: str | None = None,
+    fit_body: bool = True,
+    heading_from_camera: bool = True,
 ) -> Calibration:
     """Calibrate a recording from its still hold and foot stamp (module docstring).
 
@@ -691,8 +905,16 @@ def calibrate(
         pose: the pose held, "tpose", "npose" or "auto" (default: ``meta["calibration_pose"]``,
             else "auto": told by the camera or the arms' swing, ``_resolve_pose``).
         heading_axis: the reference sensor's axis that points forward, e.g. "-z" (default:
-            ``meta["reference_heading_axis"]``, else the heading comes from walking; see
-            ``fgposer.estimator.heading``).
+            ``meta["reference_heading_axis"]``); a clear heading from the camera overrules
+            it, walking and the layout's convention come after it
+            (``fgposer.estimator.heading``).
+        fit_body: with a camera, fit the body's proportions to the hold on top of
+            ``skeleton``'s (``initial_root_pose``); the result carries that body
+            (``Calibration.skeleton``), with which the root pose and the clock offset are
+            found. False: ``skeleton`` is taken as it is (a body measured or known).
+        heading_from_camera: with a camera, score the IMU world's heading by the motion it
+            sees after the hold (``camera_heading``), which decides when it is clear
+            (``heading.choose_heading``); False: the other sources only.
     """
     if not rec.imus:
         raise FgposerError(f"calibrate: recording {rec.name!r} has no IMU streams; the "
@@ -713,20 +935,35 @@ def calibrate(
     offset0 = 0.0 if clock_offset_s is None else float(clock_offset_s)
     window, source = tpose_hold(rec, min_hold_s, offset0)
     R_hold = mean_orientations(rec, window, offset0)
-    psi, heading_report, warnings = subject_heading(
-        rec.imus, layout_reference, R_hold, window[1] + offset0,
-        None if heading_axis is None else str(heading_axis))
-    walking = heading_report.get("walking_window_s")
+    heading_axis = None if heading_axis is None else str(heading_axis)
+    if heading_axis is not None:
+        axis_heading(R_hold[layout_reference], heading_axis)  # near vertical: refused here
+    walk = gait.walking_heading(rec.imus, layout_reference, R_hold[layout_reference],
+                                window[1] + offset0, R_hold)
+    walking = None if walk is None else walk.window_s
     pose, pose_report, pose_warnings = _resolve_pose(rec, skeleton, pose, camera, window,
-                                                     layout_reference, R_hold, walking)
-    warnings += pose_warnings
-    R_wi, R_bs, T0, report = _hold_calibration(rec, skeleton, window, offset0,
-                                               layout_reference, camera, psi, pose)
+                                                     layout_reference, R_hold, walking,
+                                                     fit_body)
+    # the root pose and body first (they do not depend on the heading), then the heading
+    # with the camera's view of the motion, then the mountings
+    psi = _provisional_psi(layout_reference, R_hold, heading_axis, walk)
+    R_wi, R_bs, T0, report, body = _hold_calibration(rec, skeleton, window, offset0,
+                                                     layout_reference, camera, psi, pose,
+                                                     fit_body)
+    scorer = camera if heading_from_camera else None
+    heading = _choose_heading(rec, body or skeleton, scorer, window, offset0, layout_reference,
+                              pose, heading_axis, walk, T0)
+    if heading.psi_rad != psi:
+        psi = heading.psi_rad
+        R_wi, R_bs, T0, report, body = _hold_calibration(rec, skeleton, window, offset0,
+                                                         layout_reference, camera, psi, pose,
+                                                         fit_body)
     if clock_offset_s is not None:
         offset_s = offset0
         sync = {"sync_method": explicit, "clock_offset_ms": 1e3 * offset_s}
     else:
-        offset_s, sync = estimate_clock_offset(rec, skeleton, R_wi, R_bs, T0, window, camera)
+        offset_s, sync = estimate_clock_offset(rec, body or skeleton, R_wi, R_bs, T0, window,
+                                               camera)
         if offset_s != offset0:
             # redo the hold with the offset found: a detected hold is fixed on the IMU clock,
             # one from meta on the camera clock
@@ -734,8 +971,17 @@ def calibrate(
                 window = (window[0] + offset0 - offset_s, window[1] + offset0 - offset_s)
             else:
                 window = tpose_hold(rec, min_hold_s, offset_s)[0]
-            R_wi, R_bs, T0, report = _hold_calibration(rec, skeleton, window, offset_s,
-                                                       layout_reference, camera, psi, pose)
+            R_wi, R_bs, T0, report, body = _hold_calibration(
+                rec, skeleton, window, offset_s, layout_reference, camera, psi, pose, fit_body)
+            # the camera's heading again, the IMUs now on the camera's clock
+            heading = _choose_heading(rec, body or skeleton, scorer, window, offset_s,
+                                      layout_reference, pose, heading_axis, walk, T0)
+            if heading.psi_rad != psi:
+                psi = heading.psi_rad
+                R_wi, R_bs, T0, report, body = _hold_calibration(
+                    rec, skeleton, window, offset_s, layout_reference, camera, psi, pose,
+                    fit_body)
+    warnings = heading.warnings + pose_warnings
     if camera is None:
         warnings.append("no camera keypoints: the world frame is the subject's hold frame (x "
                         "forward, root above the origin), not a camera's")
@@ -751,7 +997,7 @@ def calibrate(
     report["quality"] = quality
     warnings += sync.pop("warnings", [])
     report.update(sync)
-    report.update(heading_report)
+    report.update(heading.report)
     report.update(pose_report)
     report.update({
         "hold_window_s": [float(window[0]), float(window[1])],
@@ -765,4 +1011,4 @@ def calibrate(
     return Calibration(
         R_world_imuworld=R_wi, R_bone_sensor=R_bs, clock_offset_s=float(offset_s),
         T_world_pelvis0=T0, hold_window_s=(float(window[0]), float(window[1])),
-        pose=pose, report=report)
+        pose=pose, report=report, skeleton=body)

@@ -78,6 +78,55 @@ class WalkingHeading:
     method: str
     window_s: tuple[float, float]
     sensors: tuple[str, ...]
+    forward_share: float | None = None
+
+
+# forward or backward: the knee flexes one way only, so at a leg's largest flexion in a step
+# the shank's lower end (relative to the thigh's) points to the subject's back: against the
+# direction of travel when walking forward, along it when walking backward (which the
+# strides and swings alone cannot tell apart: backward walking is close to forward walking
+# played backward). Looked for this long around each step (s); a flexion smaller than
+# MIN_FLEXION_DEG says nothing.
+FLEXION_MARGIN_S = 0.3
+MIN_FLEXION_DEG = 15.0
+_DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def _bone_down(imu: ImuStream, R_hold: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """(N, 3): the bone's axis that pointed down in the hold (legs straight, upright), in
+    the IMU world at the times t_s: R(t) R_hold^T (0, 0, -1), linearly interpolated."""
+    v = _rotations(imu) @ (R_hold.T @ _DOWN)
+    return np.stack([np.interp(t_s, imu.t_s, v[:, i]) for i in range(3)], -1)
+
+
+def forward_share(imus: dict[str, ImuStream], R_imuworld_hold: dict[str, np.ndarray],
+                  steps: list[tuple[float, float, np.ndarray, str]]) -> float | None:
+    """The share of ``steps`` (t0, t1 IMU clock s, horizontal direction of travel (3,), the
+    side "l" or "r") in which the leg's knee flexes against the direction of travel (above);
+    None when no step has a shank IMU to tell (with a thigh IMU too the flexion is the
+    shank's axis less the thigh's, else the shank's tilt from vertical)."""
+    votes = []
+    for t0, t1, d, side in steps:
+        shank = next((s for s, i in imus.items()
+                      if i.segment == f"{side}_knee" and s in R_imuworld_hold), None)
+        if shank is None:
+            continue
+        thigh = next((s for s, i in imus.items()
+                      if i.segment == f"{side}_hip" and s in R_imuworld_hold), None)
+        imu = imus[shank]
+        rows = (imu.t_s >= t0 - FLEXION_MARGIN_S) & (imu.t_s <= t1 + FLEXION_MARGIN_S)
+        if rows.sum() < 3:
+            continue
+        t = imu.t_s[rows]
+        flex = _bone_down(imu, R_imuworld_hold[shank], t)
+        flex -= _bone_down(imus[thigh], R_imuworld_hold[thigh], t) if thigh else _DOWN
+        flex[:, 2] = 0.0
+        size = np.linalg.norm(flex, axis=1)
+        k = int(np.argmax(size))
+        if size[k] < 2.0 * np.sin(0.5 * np.deg2rad(MIN_FLEXION_DEG)):
+            continue
+        votes.append(float(flex[k] @ d) < 0.0)
+    return float(np.mean(votes)) if votes else None
 
 
 def _rotations(imu: ImuStream) -> np.ndarray:
@@ -222,7 +271,9 @@ def _circular(angles: np.ndarray, weights: np.ndarray) -> tuple[float, float]:
 
 
 def walking_heading(imus: dict[str, ImuStream], reference: str,
-                    R_imuworld_ref_hold: np.ndarray, after_s: float) -> WalkingHeading | None:
+                    R_imuworld_ref_hold: np.ndarray, after_s: float,
+                    R_imuworld_hold: dict[str, np.ndarray] | None = None
+                    ) -> WalkingHeading | None:
     """The subject's heading psi in the IMU world during the hold, from the first steps of
     walking after ``after_s`` (IMU clock); None when fewer than ``MIN_STEPS`` are found.
 
@@ -231,22 +282,26 @@ def walking_heading(imus: dict[str, ImuStream], reference: str,
         reference: the sensor on the pelvis (its orientation carries the heading from the
             hold to each step); R_imuworld_ref_hold: (3, 3) its mean orientation in the hold.
         after_s: the end of the hold, IMU clock.
+        R_imuworld_hold: sensor -> (3, 3) every sensor's mean hold orientation, to tell
+            forward from backward walking (:func:`forward_share`); None: not told.
     """
-    steps: list[tuple[float, float, np.ndarray, float]] = []  # (t0, t1, direction, weight)
+    # (t0, t1, direction, weight, side)
+    steps: list[tuple[float, float, np.ndarray, float, str]] = []
     used: list[str] = []
     method = "foot strides"
     for sensor, imu in imus.items():
         if imu.segment in ("l_ankle", "r_ankle"):
             strides = foot_strides(sensor, imu, after_s)
             steps += [(s.t0_s, s.t1_s, s.displacement_m * [1, 1, 0],
-                       float(np.hypot(*s.displacement_m[:2]))) for s in strides]
+                       float(np.hypot(*s.displacement_m[:2])), imu.segment[0])
+                      for s in strides]
             used += [sensor] if strides else []
     if len(steps) < MIN_STEPS:
         steps, used, method = [], [], "limb swings"
         for sensor, imu in imus.items():
             if imu.segment in ("l_knee", "r_knee", "l_hip", "r_hip"):
                 swings = swing_directions(imu, after_s)
-                steps += [(t, t, d, 1.0) for t, d in swings]
+                steps += [(t, t, d, 1.0, imu.segment[0]) for t, d in swings]
                 used += [sensor] if swings else []
     if len(steps) < MIN_STEPS:
         return None
@@ -254,7 +309,7 @@ def walking_heading(imus: dict[str, ImuStream], reference: str,
     ref = imus[reference]
     R_ref = _rotations(ref)
     psi_k, weights = [], []
-    for t0, t1, d, weight in steps:
+    for t0, t1, d, weight, _ in steps:
         inside = (ref.t_s >= t0) & (ref.t_s <= t1)
         if not inside.any():
             inside = np.abs(ref.t_s - 0.5 * (t0 + t1)) == np.abs(ref.t_s - 0.5 * (t0 + t1)).min()
@@ -270,8 +325,12 @@ def walking_heading(imus: dict[str, ImuStream], reference: str,
         return None
     psi, spread = _circular(psi_k[keep], weights[keep])
     times = [s[0] for s, k in zip(steps, keep, strict=True) if k]
+    share = None if R_imuworld_hold is None else forward_share(
+        imus, R_imuworld_hold, [(t0, t1, d / np.linalg.norm(d), side)
+                                for (t0, t1, d, _, side), k in zip(steps, keep, strict=True)
+                                if k])
     return WalkingHeading(psi, int(keep.sum()), spread, method, (min(times), max(times)),
-                          tuple(sorted(used)))
+                          tuple(sorted(used)), share)
 
 
 HEEL_STRIKE_SEARCH_S = 0.4  # a heel strike is looked for this long before the foot is flat

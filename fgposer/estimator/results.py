@@ -161,6 +161,14 @@ def _write_poses_csv(path: Path, est: Estimate, T: np.ndarray, q: np.ndarray) ->
     return joints
 
 
+def body_scale_arrays(skeleton) -> dict[str, np.ndarray]:
+    """poses.npz's ``skeleton_scale_names`` and ``skeleton_scales``: the body's
+    ``body_scales`` (empty arrays for the height's proportions)."""
+    names = sorted(skeleton.body_scales)
+    return {"skeleton_scale_names": np.array(names, dtype=str),
+            "skeleton_scales": np.array([skeleton.body_scales[n] for n in names], dtype=float)}
+
+
 def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
     """Write poses.npz, poses_online.csv (and poses_smoothed.csv), frames.csv (flags and
     term costs), calibration.json and, with ground truth, metrics.json. Returns the metrics."""
@@ -173,7 +181,9 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
               "joint_names": np.array(est.skeleton.joint_names),
               # the body model's dimensions, for exports (fgposer.export.load_run)
               "skeleton_offsets": est.skeleton.offsets,
-              "skeleton_height_m": np.float64(est.skeleton.height_m)}
+              "skeleton_height_m": np.float64(est.skeleton.height_m),
+              # ... and its proportions, fitted to the hold (Skeleton.with_body_scales)
+              **body_scale_arrays(est.skeleton)}
     for label, T, q in (("online", est.T_online, est.q_online),
                         ("smoothed", est.T_smoothed, est.q_smoothed)):
         if T is None:

@@ -158,7 +158,9 @@ class Estimator:
                  calibration: Calibration | None = None, clock_offset_s: float | None = None,
                  reference: str | None = None, pose: str | None = None,
                  heading_axis: str | None = None, *, uncertainty: bool = False):
-        """``reference``: the sensor on the pelvis that carries the subject's heading
+        """``skeleton``: the body to estimate with, as it is (default: the calibration's
+        ``Calibration.skeleton``, the height's proportions fitted to the hold, or the
+        height's); ``reference``: the sensor on the pelvis that carries the subject's heading
         (default: the recording's ``meta["sensor_reference"]``, else the sensor on the
         pelvis); ``pose`` and ``heading_axis``: see ``calibration.calibrate``. Without a
         ``calibration``, the take is calibrated on its start as live does
@@ -167,10 +169,14 @@ class Estimator:
         never changes the estimate)."""
         self.method = method
         self.uncertainty = bool(uncertainty)
+        # the body: the one given, else the calibration's, fitted to the camera's view of
+        # the hold on top of the height's proportions (issue 24), else the height's
         self.skeleton = skeleton or Skeleton.from_height(rec.subject.height_m)
         self.calibration = calibration or calibrate_causal(
             rec, self.skeleton, reference=reference, clock_offset_s=clock_offset_s, pose=pose,
-            heading_axis=heading_axis)
+            heading_axis=heading_axis, fit_body=skeleton is None)
+        if skeleton is None and self.calibration.skeleton is not None:
+            self.skeleton = self.calibration.skeleton
         # a camera clock that steps partway through: found from its stamps and the feet's
         # motion, its later frames re-timed, and the step said and flagged (clock_steps.py)
         steps = find_clock_steps(rec, self.calibration)

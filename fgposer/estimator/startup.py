@@ -16,9 +16,12 @@ States (:class:`LiveState`):
 2. ``hold_found``: a still hold has been seen and has ended (``HOLD_END_MARGIN_S`` ago);
 3. ``waiting_for_stamp``: with a camera and foot IMUs, the stream runs on for the stamp
    search after the hold (``STAMP_TAIL_S``); skipped otherwise;
-4. ``waiting_for_steps``, only when the reference sensor's heading is neither given nor
-   observable from the hold: the first ``HEADING_STEPS`` steps of walking give it
-   (``heading.py``);
+4. ``waiting_for_steps``: with a camera, the stream runs on for the motion after the hold
+   that gives the heading (``camera_heading``: ``CAMERA_TAIL_S``, as long as the stamp's
+   wait, so that a take with a given clock offset sees the same motion as one synced by its
+   stamp); then, while the heading could only be assumed (``heading.py``), on for up to
+   ``camera_heading.WINDOW_S`` after the hold for the camera's heading to become clear and,
+   without a camera, for the first ``HEADING_STEPS`` steps of walking;
 5. ``running``: calibrated.
 
 At the end of a stream that never got there (``final``), the whole buffer is calibrated on,
@@ -36,6 +39,7 @@ import numpy as np
 
 from fgposer.body import Skeleton
 from fgposer.errors import FgposerError
+from fgposer.estimator import camera_heading
 from fgposer.estimator.calibration import Calibration, calibrate, tpose_hold
 from fgposer.estimator.sync import MAX_LAG_S, STAMP_SEARCH_S, SYNC_WINDOW_S
 from fgposer.recording import ImuStream, KeypointTrack, Recording
@@ -49,6 +53,11 @@ FOOT_SEGMENTS = ("l_ankle", "r_ankle", "l_foot", "r_foot")
 # the first three of the real OpenSense walk gave a heading 10 deg off its 22 steps' (six:
 # within 2 deg)
 HEADING_STEPS = 6
+# with a camera, the calibration waits this long after the hold for motion in view (the
+# camera's heading, fgposer.estimator.camera_heading): the stamp's wait, which the direct runs
+# of our takes have, and whose ~4 s of walking give the camera a clear heading (margin 2.3x on
+# the import round-trip take, tests/test_import_roundtrip.py, against 1.11x on 0.6 s)
+CAMERA_TAIL_S = STAMP_TAIL_S
 
 
 class LiveState(enum.StrEnum):
@@ -93,11 +102,14 @@ class Startup:
     def __init__(self, skeleton: Skeleton, *, reference: str | None, stamp: bool,
                  clock_offset_s: float | None = None, pose: str | None = None,
                  heading_axis: str | None = None,
-                 on_state: Callable[[LiveState, str], None] | None = None):
+                 on_state: Callable[[LiveState, str], None] | None = None,
+                 fit_body: bool = True):
         self.skeleton = skeleton
         self.reference = reference
         self.stamp = stamp
-        self.options = dict(clock_offset_s=clock_offset_s, pose=pose, heading_axis=heading_axis)
+        # fit_body: the body's proportions fitted to the hold (calibration.calibrate)
+        self.options = dict(clock_offset_s=clock_offset_s, pose=pose, heading_axis=heading_axis,
+                            fit_body=fit_body)
         self.on_state = on_state
         self.state = LiveState.WAITING_FOR_HOLD
         self.message = "stand still in the calibration pose (T-pose or N-pose)"
@@ -150,6 +162,13 @@ class Startup:
         if self.state == LiveState.WAITING_FOR_STAMP and not final \
                 and t - offset < self.hold_window_s[1] + STAMP_TAIL_S:
             return False
+        after_hold_s = t - offset - self.hold_window_s[1]  # camera clock
+        if rec.keypoints and not final and after_hold_s < CAMERA_TAIL_S:
+            if self.state != LiveState.WAITING_FOR_STEPS:
+                self._set(LiveState.WAITING_FOR_STEPS, t,
+                          "walk a few steps in view of the camera: the heading comes from "
+                          "them")
+            return False
         try:
             calib = calibrate(rec, self.skeleton, layout_reference=self.reference,
                               **self.options)
@@ -159,6 +178,15 @@ class Startup:
             if self.state != LiveState.WAITING_FOR_STEPS:
                 self._set(LiveState.WAITING_FOR_STEPS, t,
                           "walk a few steps straight ahead: the heading comes from them")
+            return False
+        if calib.report.get("heading_source") == "assumed x forward" and rec.keypoints \
+                and not final and after_hold_s < camera_heading.WINDOW_S:
+            # only the layout's convention so far: the camera may see enough motion yet
+            margin = calib.report.get("camera_margin")
+            message = ("walk on in view of the camera: its heading is not clear yet"
+                       + ("" if margin is None else f" (margin {margin:.2f}x)"))
+            if self.message != message:
+                self._set(LiveState.WAITING_FOR_STEPS, t, message)
             return False
         steps = calib.report.get("walking_steps", 0)
         if calib.report.get("heading_source") == "walking" and steps < HEADING_STEPS \
@@ -213,15 +241,16 @@ def recording_until(rec: Recording, t_s: float | None) -> Recording | None:
 
 def calibrate_causal(rec: Recording, skeleton: Skeleton, *, reference: str | None = None,
                      clock_offset_s: float | None = None, pose: str | None = None,
-                     heading_axis: str | None = None) -> Calibration:
+                     heading_axis: str | None = None, fit_body: bool = True) -> Calibration:
     """The calibration that ``fgposer live`` finds on this recording: :class:`Startup` over
-    its prefixes, the whole take only if the start never calibrates."""
+    its prefixes, the whole take only if the start never calibrates (``fit_body``: see
+    ``calibration.calibrate``)."""
     sensors = rec.sensor_segments()
     startup = Startup(
         skeleton, reference=default_reference(sensors, rec.meta, reference),
         stamp=needs_stamp(sensors, {n: i.acc_m_s2 is not None for n, i in rec.imus.items()},
                           bool(rec.keypoints), clock_offset_s),
-        clock_offset_s=clock_offset_s, pose=pose, heading_axis=heading_axis)
+        clock_offset_s=clock_offset_s, pose=pose, heading_axis=heading_axis, fit_body=fit_body)
     if not rec.imus:
         raise FgposerError(f"calibrate: recording {rec.name!r} has no IMU streams; the "
                            f"calibration needs them")

@@ -175,6 +175,7 @@ class OnlineEstimator:
         self.method = method
         self.subject = subject
         self.skeleton = skeleton or Skeleton.from_height(subject.height_m)
+        self._fit_body = skeleton is None  # else the body given is used as it is
         self.cameras = dict(cameras or {})
         self.layouts = dict(layouts or {})
         missing = set(self.cameras) - set(self.layouts)
@@ -498,12 +499,15 @@ class OnlineEstimator:
                 stamp=needs_stamp(sensors, {n: b.acc is not None for n, b in self._imu.items()},
                                   bool(self.cameras), self._options["clock_offset_s"]),
                 clock_offset_s=self._options["clock_offset_s"], pose=self._options["pose"],
-                heading_axis=self._options["heading_axis"], on_state=self._on_state)
+                heading_axis=self._options["heading_axis"], on_state=self._on_state,
+                fit_body=self._fit_body)
         first = min(b.t.data[0] for b in self._imu.values())
         calib = self._startup.advance(self.buffered_recording, first, latest, final)
         if calib is None:
             return False
         self.calibration = calib
+        if self._fit_body and calib.skeleton is not None:  # fitted to the hold
+            self.skeleton = calib.skeleton
         self._start(self.buffered_recording())
         self.running_at_s = time.perf_counter()
         return True

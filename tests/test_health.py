@@ -149,3 +149,26 @@ def test_the_health_is_written_with_the_run(take, tmp_path):
     late = [float(r["imu_residual_deg"]) for r in rows[-60:] if r["imu_residual_deg"]]
     assert len(late) >= 59 and 0 < np.median(late) < SENSOR_RESIDUAL_DEG
     assert sum(r["keypoint_residual"] != "" for r in rows[-60:]) >= 59
+
+
+def test_crossed_legs_are_named(take):
+    """The camera's left and right legs swapped (the detector's sides mixed up, or the legs'
+    sensors swapped under sparse6, which tools/health_report.py measures: 20 % of the frames
+    crossed): the estimate's legs fit them crossed."""
+    from fgposer.body.keypoints import LAYOUTS
+
+    rec, _, _, est = take
+    meas = est.measurements
+    name = next(iter(meas.keypoints))
+    marks = LAYOUTS[meas.layout[name]].landmarks
+    a = [marks.index(f"l_{p}") for p in ("knee", "ankle")]
+    b = [marks.index(f"r_{p}") for p in ("knee", "ankle")]
+    uv, conf = (x.copy() for x in meas.keypoints[name])
+    uv[:, a + b], conf[:, a + b] = uv[:, b + a], conf[:, b + a]
+    mixed = replace(est, measurements=replace(meas, keypoints={name: (uv, conf)}))
+    health = assess(mixed, rec.cameras)
+    assert health.summary["crossed_limbs"]["legs"] > 0.3
+    assert health.summary["crossed_limbs"]["arms"] < 0.02
+    (w,) = [w for w in health.warnings if w.evidence.get("limb") == "legs"]
+    assert w.cause == "mapping" and "detector's left and right" in w.message
+    assert assess(est, rec.cameras).summary["crossed_limbs"]["legs"] < 0.02  # measured 0.6 %

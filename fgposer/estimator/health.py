@@ -70,6 +70,17 @@ HEADING_FRAMES = 12
 # the lower foot's lowest sole point, m: a wrong camera pose puts the feet above or below
 # the floor by an amount that changes with the distance to the camera
 FLOOR_SPREAD_M = 0.15
+# crossed limbs: in a frame, the camera's left and right knee and ankle (elbow and wrist)
+# detections fit the estimate's limbs crossed when the crossed pixel distance is below this
+# share of the straight one; the limb is crossed when that holds in more than CROSSED_SHARE
+# of the frames. Healthy walks: 0-1.1 % of the frames (13 IMUs and sparse6); sparse6 with its
+# shank sensors swapped: 20 % (13 IMUs: the thighs' sensors keep the legs, 0.6 %; the range of
+# motion catches that one) (tools/health_report.py)
+CROSSED_GAIN = 0.7
+CROSSED_SHARE = 0.10
+# the limbs: their two keypoints, and the segments (joint names) whose sensors move them
+LIMBS = {"legs": (("knee", "ankle"), ("hip", "knee", "ankle")),
+         "arms": (("elbow", "wrist"), ("shoulder", "elbow", "wrist"))}
 # a sensor is named alone when its residual is this many times the next one's
 DOMINANT_RATIO = 1.5
 
@@ -186,6 +197,50 @@ def keypoint_residuals(est, cameras: dict) -> dict[str, np.ndarray]:
         good = enough & (height > 0)
         res[good] = med[good] / height[good]
         out[name] = res
+    return out
+
+
+def crossed_limbs(est, cameras: dict, after: np.ndarray) -> dict[str, float]:
+    """limb (``LIMBS``) -> the share of the frames after the hold (``after``, bool (F,))
+    where a camera's left and right detections of the limb fit the estimate's limbs better
+    crossed (``CROSSED_GAIN``), the worst camera; limbs its layout lacks or never detects
+    confidently in both sides are left out."""
+    from fgposer.body.keypoints import LAYOUTS
+
+    meas = est.measurements
+    T, q = _final(est)
+    n = len(T)
+    out: dict[str, float] = {}
+    if not meas.keypoints:
+        return out
+    pose = forward_kinematics(est.skeleton, T, q)
+    for name, (uv_all, conf_all) in meas.keypoints.items():
+        if name not in cameras or meas.layout[name] not in LAYOUTS:
+            continue
+        marks = LAYOUTS[meas.layout[name]].landmarks
+        segments, offsets = est.skeleton.keypoints(meas.layout[name])
+        for limb, (points, _) in LIMBS.items():
+            if not all(f"{side}_{p}" in marks for side in "lr" for p in points):
+                continue
+            L = [marks.index(f"l_{p}") for p in points]
+            R = [marks.index(f"r_{p}") for p in points]
+            p3 = pose.points_world(segments[L + R], offsets[L + R])
+            uv, _ = cameras[name].project(p3.reshape(-1, 3))
+            uv = uv.reshape(n, len(L + R), 2)
+            det = uv_all[:n][:, L + R]
+            ok = (conf_all[:n][:, L + R] >= KEYPOINT_MIN_CONF).all(axis=1) \
+                & np.isfinite(det).all(axis=(1, 2)) & after
+
+            def dist(a, b, uv=uv, det=det):
+                return np.linalg.norm(uv[:, a] - det[:, b], axis=-1).sum(axis=1)
+
+            k = len(L)
+            own, other = list(range(k)), list(range(k, 2 * k))
+            straight = dist(own, own) + dist(other, other)
+            crossed = dist(own, other) + dist(other, own)
+            if ok.sum() >= 10:
+                share = float((crossed[ok] < CROSSED_GAIN * straight[ok]).mean())
+                out[limb] = max(out.get(limb, 0.0), share)
     return out
 
 
@@ -354,6 +409,8 @@ def assess(est, cameras: dict | None = None) -> Health:
             m = _nanmedian(r[after])
             kp_summary[name] = None if not np.isfinite(m) else float(m)
     summary["keypoint_residual"] = kp_summary
+    summary["crossed_limbs"] = crossed_limbs(est, cameras, after) \
+        if cameras and meas is not None else {}
     if any(v is not None and v > HEADING_TEST_SHARE for v in kp_summary.values()):
         idx = np.flatnonzero(after)
         pick = idx[np.linspace(0, len(idx) - 1, min(HEADING_FRAMES, len(idx))).astype(int)]
@@ -468,7 +525,27 @@ def _diagnose(summary: dict, quality: dict, skel, meas, frames: int) -> list[Hea
             {"rom_out_joints": rom_out, "sensors": named}))
     heading_turned = refit is not None and abs(refit["turn_deg"]) > HEADING_TURN_DEG \
         and refit["residual_turned"] < HEADING_GAIN * refit["residual_fixed"]
-    if heading_turned and not bad and not rom_out:
+    # a body turned about the vertical shows its legs crossed in some frames: the heading
+    # test, which turns it back, is the more telling one
+    crossed = {} if heading_turned else \
+        {limb: v for limb, v in summary["crossed_limbs"].items() if v > CROSSED_SHARE}
+    if crossed and not bad and not rom_out:
+        for limb, v in crossed.items():
+            segs = {f"{side}_{j}" for side in "lr" for j in LIMBS[limb][1]}
+            on = [(n, seg) for n, seg in zip(meas.sensors, meas.segment_names or (),
+                                             strict=False) if seg in segs]
+            pair = [n for n, _ in on if _mirror(n) in dict(on) and _mirror(n) != n]
+            pair = sorted(pair)
+            who = (f"sensors {pair[0]} and {pair[1]} are likely swapped (each on the other "
+                   f"side)" if len(pair) == 2 else f"a pair of the sensors {', '.join(pair)} is "
+                   f"likely swapped (each on the other side)" if pair else
+                   "the sensors on them are likely on the wrong side")
+            out.append(HealthWarning(
+                "mapping", f"the camera's left and right {limb} fit the estimate's better "
+                f"crossed in {v:.0%} of the frames while the IMUs agree with it: {who}, or "
+                f"the keypoint detector's left and right are", {"limb": limb, "share": v,
+                                                                "sensors": pair}))
+    if heading_turned and not bad and not rom_out and not crossed:
         cam = refit["camera"]
         v = summary["keypoint_residual"][cam]
         out.append(HealthWarning(
@@ -480,7 +557,7 @@ def _diagnose(summary: dict, quality: dict, skel, meas, frames: int) -> list[Hea
             f"the camera is likely wrong (the calibration's heading source; "
             f"--heading-axis)", {"camera": cam, "keypoint_residual": round(v, 4),
                                  "heading_refit": refit}))
-    if kp_bad and not bad and not rom_out:
+    if kp_bad and not bad and not rom_out and not crossed:
         for cam, v in kp_bad.items():
             if heading_turned and cam == refit["camera"]:
                 continue
@@ -491,7 +568,7 @@ def _diagnose(summary: dict, quality: dict, skel, meas, frames: int) -> list[Hea
                 f"offset is likely wrong", {"camera": cam, "keypoint_residual": round(v, 4)}))
     spread = floor["p95"] - floor["p5"]
     if summary["camera_used"] and spread > FLOOR_SPREAD_M and not bad and not rom_out \
-            and not kp_bad and not heading_turned:
+            and not kp_bad and not heading_turned and not crossed:
         out.append(HealthWarning(
             "camera", f"the estimate's lower foot runs from {100 * floor['p5']:+.0f} to "
             f"{100 * floor['p95']:+.0f} cm about the floor (5-95%): the camera's pose (its "
@@ -533,5 +610,6 @@ def health_lines(health: dict, method: str | None = None) -> list[str]:
             f"{imu}{cam})"]
 
 
-__all__ = ["Health", "HealthWarning", "assess", "health_lines", "floor_heights_m", "heading_refit",
-           "keypoint_residuals", "orientation_residuals", "rom_violation_deg"]
+__all__ = ["Health", "HealthWarning", "assess", "crossed_limbs", "floor_heights_m",
+           "heading_refit", "health_lines", "keypoint_residuals", "orientation_residuals",
+           "rom_violation_deg"]

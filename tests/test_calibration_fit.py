@@ -16,6 +16,7 @@ from fgposer.estimator import calibration
 from fgposer.estimator.calibration import (
     DOUBTFUL_REPROJECTION_SHARE,
     calibrate,
+    initial_root_pose,
 )
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.run import Estimator
@@ -101,18 +102,25 @@ def test_exact_detections_give_the_body_exactly(monkeypatch):
     prior, which costs only ~1 px."""
     motion, rec = _take(Skeleton.from_height(HEIGHT_M).with_body_scales(OFF), noise="clean")
     base = Skeleton.from_height(rec.subject.height_m)
-    calib = calibrate(rec, base)
+    (camera, track), = rec.keypoints.items()
+    hold = (0.2, rec.meta["event_tpose_end_s"] - 0.2)  # camera clock, inside the true hold
+
+    def fit():
+        T0, report = initial_root_pose(track, rec.cameras[camera], base, hold, fit_body=True)
+        error_m = float(np.linalg.norm(T0[:3, 3] - motion.T_world_pelvis[0, :3, 3]))
+        return report, error_m
+
+    report, error_m = fit()
     for name in ("thigh", "shank", "trunk", "head"):
-        assert calib.report["body_scales"][name] == pytest.approx(OFF.get(name, 1.0),
-                                                                  abs=0.01), name
-    assert calib.report["reprojection_rms_px"] < 1.0
-    assert _root_error_m(calib, motion) < 0.005
+        assert report["body_scales"][name] == pytest.approx(OFF.get(name, 1.0), abs=0.01), name
+    assert report["reprojection_rms_px"] < 1.0
+    assert error_m < 0.005
     monkeypatch.setattr(calibration, "BODY_SCALE_PRIOR_PX", 1e-3)
-    calib = calibrate(rec, base)
-    for name, scale in calib.report["body_scales"].items():
+    report, error_m = fit()
+    for name, scale in report["body_scales"].items():
         assert scale == pytest.approx(OFF.get(name, 1.0), abs=0.002), name
-    assert calib.report["reprojection_rms_px"] < 0.01
-    assert _root_error_m(calib, motion) < 1e-4
+    assert report["reprojection_rms_px"] < 0.01
+    assert error_m < 1e-4
 
 
 def test_a_body_off_its_heights_proportions_is_fitted(off_body):
@@ -152,8 +160,8 @@ def test_the_estimator_uses_the_body_fitted_and_export_rebuilds_it(off_body, tmp
     assert est.skeleton is est.calibration.skeleton
     assert est.skeleton.body_scales == est.calibration.report["body_scales"]
     given = Skeleton.from_height(rec.subject.height_m)
-    assert Estimator(rec, load_method("full"), skeleton=given).skeleton is given
-    assert Estimator(rec, load_method("full"), skeleton=given).calibration.skeleton is None
+    with_given = Estimator(rec, load_method("full"), skeleton=given)
+    assert with_given.skeleton is given and with_given.calibration.skeleton is None
     # poses.npz as write_estimate writes it: the export's body is the estimator's, the
     # points it carries included
     from fgposer.estimator.results import body_scale_arrays

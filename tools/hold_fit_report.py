@@ -1,7 +1,7 @@
 """The calibration hold's camera fit on every BVH clip: how well it fits, and why not.
 
     nice -n 10 .venv/bin/python tools/hold_fit_report.py [FOLDER ...] [--seed 1]
-        [--fixed-lag N] [--limit N]
+        [--fixed-lag N] [--limit N] [--match TEXT]
 
 Each clip is retargeted with the calibration protocol in front (``pipeline.load_motion``),
 simulated with 13 IMUs (totalcapture13), one camera (``cameras_for_motion``), realistic noise,
@@ -70,21 +70,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--fixed-lag", type=int, default=0, metavar="N")
     parser.add_argument("--limit", type=int, default=0, metavar="N")
+    parser.add_argument("--match", default="", metavar="TEXT",
+                        help="only the clips whose file name contains TEXT")
     args = parser.parse_args(argv)
     sensors = load_sensor_layout("totalcapture13")
     noise = load_noise_profile("realistic")
     print("| clip | share % fitted / height / true body | pose | root cm fitted / height / "
-          "true | heading deg fitted / height / true | scales (leg, trunk, upper arm, "
-          "forearm, shoulders, hips) | true | s |")
+          f"true | heading deg fitted / height / true | scales fitted ({', '.join(BODY_SCALES)}) "
+          "| true | s |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     done = 0
     for folder in args.folders:
-        for path in sorted(Path(folder).glob("*.bvh")):
+        for path in sorted(Path(folder).glob(f"*{args.match}*.bvh")):
             if args.limit and done >= args.limit:
                 break
             t0 = time.perf_counter()
             try:
-                motion, _ = load_motion(str(path))
+                # motion beyond the range-of-motion table is let through (with a warning in
+                # the retarget report): the hold, which is what is measured, is a T-pose
+                motion, _ = load_motion(str(path), beyond_rom=True)
             except FgposerError as exc:
                 print(f"| {path.stem} | retarget refused: {str(exc)[:80]} |||||||")
                 continue

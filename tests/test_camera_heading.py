@@ -13,6 +13,7 @@ from fgposer.errors import FgposerError
 from fgposer.estimator import heading
 from fgposer.estimator.calibration import calibrate
 from fgposer.estimator.gait import WalkingHeading
+from fgposer.estimator.startup import CAMERA_TAIL_S, calibrate_causal
 from fgposer.geometry import matrix_to_quat_wxyz, quat_wxyz_to_matrix, rotation_z, yaw_of
 from fgposer.imu import load_sensor_layout
 from fgposer.recording import ImuStream, KeypointTrack
@@ -166,6 +167,19 @@ def test_backward_walking_does_not_turn_the_subject_round(take, walk):
     assert forward.report["walking_forward_share"] == 1.0
     assert forward.report["heading_source"] == "walking"
     assert abs(_wrap_deg(forward.report["heading_imuworld_deg"] - psi_true)) < 10.0
+
+
+def test_the_causal_start_waits_for_the_motion_the_camera_needs(take, walk):
+    """With the clock offset given there is no stamp to wait for; the start still waits,
+    with a camera, for the motion after the hold that gives the heading (as long as a
+    stamp's wait), so that the heading is the camera's and not the layout's convention."""
+    rec = _without_axis(take.recording)
+    offset_s = take.imu_truth.clock_offset_s
+    cal = calibrate_causal(rec, walk.skeleton, clock_offset_s=offset_s)
+    assert cal.report["heading_source"] == "camera"
+    _assert_heading_right(cal, take, walk)
+    after_hold_s = cal.report["calibrated_on_s"][1] - offset_s - cal.hold_window_s[1]
+    assert CAMERA_TAIL_S <= after_hold_s < CAMERA_TAIL_S + 1.0
 
 
 # --------------------------------------------------------------------------- the choice

@@ -206,6 +206,11 @@ def test_the_order_camera_axis_walking_assumed():
     assert choice.source == "axis +x of pelvis"
     assert choice.psi_rad == pytest.approx(np.deg2rad(10.0))
     assert "no clear minimum" in choice.report["heading_candidates"]["camera"]["not_used"]
+    # a cost flat at its minimum (no uncertainty to give) is not clear either
+    choice = heading.choose_heading("pelvis", UPRIGHT, "+x", _walking(30.0), cam,
+                                    _camera(2.0, sigma_deg=None))
+    assert choice.source == "axis +x of pelvis"
+    assert "no curvature" in choice.report["heading_candidates"]["camera"]["not_used"]
     choice = heading.choose_heading("pelvis", UPRIGHT, None, _walking(30.0), cam, _camera(1.02))
     assert choice.source == "walking"
     choice = heading.choose_heading("pelvis", UPRIGHT, None, None)

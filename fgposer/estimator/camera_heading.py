@@ -67,7 +67,7 @@ class CameraHeading:
         yaw_rad: Y, R_world_imuworld = Rz(Y), rad.
         margin: cost of the best yaw more than ``MARGIN_AWAY_DEG`` away over the best's.
         sigma_deg: the standard deviation of Y from the cost's curvature (frames taken as
-            independent), deg.
+            independent), deg; inf when the cost is flat at its minimum.
         frames: camera frames scored; keypoints: landmarks used.
         window_s: (first, last) scored frame, camera clock.
         grid_deg, cost: the coarse cost curve (for plots and the report).
@@ -87,7 +87,10 @@ class CameraHeading:
 
     def report(self) -> dict:
         return {"camera_yaw_deg": float(np.rad2deg(self.yaw_rad)),
-                "camera_margin": float(self.margin), "camera_sigma_deg": float(self.sigma_deg),
+                "camera_margin": float(self.margin),
+                # None: a flat cost curve at its minimum (no curvature, no uncertainty)
+                "camera_sigma_deg": (float(self.sigma_deg) if np.isfinite(self.sigma_deg)
+                                     else None),
                 "camera_frames": int(self.frames),
                 "camera_window_s": [float(self.window_s[0]), float(self.window_s[1])],
                 "camera_motion_deg": float(self.motion_deg)}

@@ -136,8 +136,10 @@ def choose_heading(reference: str, R_imuworld_ref: np.ndarray, axis_spec: str | 
     if camera is not None and camera_psi_rad is not None:
         report.update(camera)
         margin, sigma = camera["camera_margin"], camera["camera_sigma_deg"]
-        clear = margin >= MIN_CAMERA_MARGIN and sigma <= MAX_CAMERA_SIGMA_DEG
-        why = (f"motion in the image, margin {margin:.2f}x, +-{sigma:.1f} deg")
+        clear = margin >= MIN_CAMERA_MARGIN and sigma is not None \
+            and sigma <= MAX_CAMERA_SIGMA_DEG
+        spread = "no curvature" if sigma is None else f"+-{sigma:.1f} deg"
+        why = f"motion in the image, margin {margin:.2f}x, {spread}"
         candidates["camera"] = {"psi_deg": _wrap_deg(camera_psi_rad), "clear": bool(clear)}
         if clear:
             usable.append(("camera", camera_psi_rad, why))

@@ -361,12 +361,13 @@ def test_imported_take_estimates_as_well_as_the_direct_run(fmt, take, camera_fil
         for label in ("online", "smoothed"):
             assert got[label] == pytest.approx(same[label], rel=0.05), (label, got, same)
         # No ratio criterion for the .sto: what it lacks is information, not the import's
-        # fault. Since the simulator's errors have real spectra (keypoint errors correlated
-        # over 0.08 s, docs/simulation.md) the missing pelvis accelerometer costs more: 15.8
-        # against 8.7 cm online on this take, the cut-down direct run giving the same 15.8.
+        # fault (measured at 597e4bf: 6.53 cm online against the direct run's 8.07, the
+        # cut-down direct run giving 6.54).
         return
-    # The criterion, for the formats with accelerations (ratios 0.86-1.02 before the noise
-    # spectra changed).
+    # The criterion, for the formats with accelerations, no heading axis given (issue 24's
+    # target: <= 1.15 x the direct run). Measured at 597e4bf, seed 0: online/smoothed
+    # xsens 0.96/0.95, dot 0.93/0.93, csv 0.94/0.93 (7.5-7.7 cm against 8.07 cm direct), every
+    # heading from the camera within 0.7 deg of the truth.
     for label in ("online", "smoothed"):
         assert got[label] <= MPJPE_RATIO * want[label], (fmt, label, got, want)
 

@@ -94,11 +94,14 @@ N_INITIAL_HEADINGS = 8
 # body.skeleton.BODY_SCALES within these bounds (the simulated figures of our BVH families
 # reach 0.75 on the upper arm and 1.2 on the shank against their heights' proportions;
 # fgposer.sim.retarget clips at 0.7-1.4 too), and under a prior on log(scale) of this SD,
-# weighted so that one SD costs as much as a keypoint whose hold median is off by
-# BODY_SCALE_PRIOR_PX (the median of ~1 s of detections is good to a few px)
+# weighted so that one SD costs as much as a keypoint coordinate whose hold median is off by
+# BODY_SCALE_PRIOR_PX: the noise of those medians, as the fit's residual shows it (1.9-2.4 px
+# RMS per keypoint, i.e. ~1.5 px per coordinate, on bvh-train's walks cmu07_01/04/06, seeds
+# 1-2, realistic noise; there 1.5 px against 3 px halved the hold's yaw error, 1.1 against
+# 2.1 deg mean, and took 0.5-1 cm off the root's, tools/hold_fit_report.py)
 BODY_SCALE_BOUNDS = (0.7, 1.4)
 BODY_SCALE_PRIOR_SD = 0.15
-BODY_SCALE_PRIOR_PX = 3.0
+BODY_SCALE_PRIOR_PX = 1.5
 # REPROJECTION_SCALE_PX (the fit's Cauchy scale): fgposer.estimator.sync
 
 

@@ -362,12 +362,12 @@ def test_imported_take_estimates_as_well_as_the_direct_run(fmt, take, camera_fil
             assert got[label] == pytest.approx(same[label], rel=0.05), (label, got, same)
         # No ratio criterion for the .sto: what it lacks is information, not the import's
         # fault (measured at 597e4bf: 6.53 cm online against the direct run's 8.07, the
-        # cut-down direct run giving 6.54).
+        # cut-down direct run giving 6.54; at 48c36fe 6.46, 8.36 and 6.65).
         return
     # The criterion, for the formats with accelerations, no heading axis given (issue 24's
-    # target: <= 1.15 x the direct run). Measured at 597e4bf, seed 0: online/smoothed
-    # xsens 0.96/0.95, dot 0.93/0.93, csv 0.94/0.93 (7.5-7.7 cm against 8.07 cm direct), every
-    # heading from the camera within 0.7 deg of the truth.
+    # target: <= 1.15 x the direct run). Measured at 597e4bf and 48c36fe, seed 0: online and
+    # smoothed 0.91-0.96 for xsens, dot and csv (7.5-7.7 cm against 8.1-8.4 cm direct), every
+    # heading from the camera, within 0.7 and 1.3 deg of the truth.
     for label in ("online", "smoothed"):
         assert got[label] <= MPJPE_RATIO * want[label], (fmt, label, got, want)
 

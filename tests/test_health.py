@@ -70,8 +70,11 @@ def test_swapped_shank_sensors_name_the_pair(take):
     health = assess(est, swapped.cameras)
     first = health.warnings[0]
     assert first.cause == "mapping", first.message
-    assert "l_shank and r_shank look swapped" in first.message
-    assert set(first.evidence["sensors"]) == {"l_shank", "r_shank"}
+    assert "swapped" in first.message, first.message
+    # the knees out alike on both sides: the shanks' or the thighs' pair (the full method
+    # also puts the ankles out, and names the shanks alone: tools/health_report.py)
+    assert {"l_shank", "r_shank"} <= set(first.evidence["sensors"]) \
+        <= {"l_shank", "r_shank", "l_thigh", "r_thigh"}
     assert {"l_knee", "r_knee"} <= set(first.evidence["rom_out_joints"])
 
 

@@ -9,14 +9,21 @@ estimate, and every run exits 0. :func:`assess` looks at
 - each IMU's orientation residual over time: the angle between its measured bone orientation
   and the estimate's (``orientation_residuals``), split into a turn about the vertical (yaw)
   and the rest (tilt);
-- the range-of-motion violation of the estimate's joint angles, deg (``rom_violation_deg``);
+- the range-of-motion violation of the estimate's joint angles, deg (``rom_violation_deg``),
+  at the joints the IMUs hold, voted onto the sensors that hold them;
 - each camera's keypoint reprojection residual, as a share of the subject's height in the
-  image (``keypoint_residuals``);
-- the calibration's own quality verdict (``calibration.report["quality"]``),
+  image (``keypoint_residuals``), and when it is high, whether the body turned about the
+  vertical fits the keypoints (``heading_refit``);
+- whether the camera's left and right limbs fit the estimate's better crossed
+  (``crossed_limbs``);
+- the lower foot's height over the floor (``floor_heights_m``);
+- the calibration's own quality verdict (``calibration.report["quality"]``; docs/design.md
+  §2, "Checked, not trusted"),
 
 and names the likely cause of what it finds, with the reason (:class:`HealthWarning`). The
 rules and their thresholds were set from measured healthy runs and from broken takes made on
-purpose (docs/estimator.md, "Run health"; tools/health_report.py measures them).
+purpose (docs/estimator.md, "Run health"; tools/health_report.py measures them). A method
+without the keypoint term is not held to the camera.
 """
 
 from __future__ import annotations
@@ -68,8 +75,11 @@ HEADING_GAIN = 0.6
 # on the 6 s heading90 walk, at twice the cost)
 HEADING_FRAMES = 12
 # the lower foot's lowest sole point, m: a wrong camera pose puts the feet above or below
-# the floor by an amount that changes with the distance to the camera
-FLOOR_SPREAD_M = 0.15
+# the floor by an amount that changes with the distance to the camera: both, by more than
+# this (5 % and 95 % of the frames). The camera pitched 5 deg and 0.3 m off: -14..+18 cm
+# (13 IMUs), -17..+16 (sparse6); healthy walks within +-3 cm; a leg the IMUs hold loosely
+# (sparse6 per frame on a CMU walk) goes below it only, -18..+1 (tools/health_report.py)
+FLOOR_OFF_M = 0.08
 # crossed limbs: in a frame, the camera's left and right knee and ankle (elbow and wrist)
 # detections fit the estimate's limbs crossed when the crossed pixel distance is below this
 # share of the straight one; the limb is crossed when that holds in more than CROSSED_SHARE
@@ -389,7 +399,13 @@ def assess(est, cameras: dict | None = None) -> Health:
     worst = sorted(((v, k) for k, v in shares.items() if v > 0), reverse=True)[:5]
     summary["rom_joints_out_of_table"] = {k: round(v, 3) for v, k in worst}
     summary["rom_pinned_joints"] = {k: round(v, 3) for v, k in worst if v > ROM_PINNED_SHARE}
-    summary["rom_out_joints"] = {k: round(v, 3) for v, k in worst if v > ROM_OUT_SHARE}
+    # ... of the joints whose angles the IMUs measure (a sensor up the chain and one down it):
+    # a toe (no sensor below it) is set by the priors and the camera alone
+    measured = {skel.joint_names[j] for j, (up, down) in _holders(skel, meas).items()
+                if up and down}
+    summary["rom_out_joints"] = {k: round(v, 3) for v, k in sorted(
+        ((v, k) for k, v in shares.items() if v > ROM_OUT_SHARE and k in measured),
+        reverse=True)}
 
     # the floor
     z = floor_heights_m(est)[after]
@@ -422,25 +438,53 @@ def assess(est, cameras: dict | None = None) -> Health:
     return Health(warnings_, summary, imu_frame, kp_frame)
 
 
+def _holders(skel, meas) -> dict[int, tuple[set[str], set[str]]]:
+    """joint (with DoF) -> the sensors that hold its angles: the nearest up the chain (on the
+    parent's segment, else its parent's, ...) and the nearest down it (on the joint's own
+    segment, else its children's); empty sets without a mapping."""
+    on: dict[int, list[str]] = {}
+    if meas is not None and meas.segment_names:
+        for n, seg in zip(meas.sensors, meas.segment_names, strict=True):
+            on.setdefault(skel.joint_index(seg), []).append(n)
+    children: dict[int, list[int]] = {}
+    for k, parent in enumerate(skel.parents):
+        children.setdefault(int(parent), []).append(k)
+    out = {}
+    for j in sorted({int(j) for j in skel.dof_joint}):
+        up, p = set(), int(skel.parents[j])
+        while p >= 0 and not up:
+            up, p = set(on.get(p, ())), int(skel.parents[p])
+        down, todo = set(), [j]
+        while todo:
+            k = todo.pop()
+            if k in on:
+                down |= set(on[k])
+            else:
+                todo += children.get(k, [])
+        out[j] = (up, down)
+    return out
+
+
 def _rom_suspects(out_joints: dict[str, float], skel, meas) -> list[tuple[str, str, float, int]]:
     """The sensors a range-of-motion violation points at, most likely first: (sensor, segment,
-    score, joints). A joint's angles are those between its parent's segment and its own, so
-    each joint out of the table votes its share of frames for the sensors on both; a sensor on
-    the wrong segment puts out both the joint above it and the one below (``joints``: how many
-    of the two voted)."""
+    score, joints). A joint's angles lie between the sensors that hold it (:func:`_holders`):
+    a joint out of the table votes its share of frames for those. A sensor's score is its
+    votes over the joints it holds (the pelvis holds many, so one hip out does not blame it);
+    a sensor on the wrong segment puts out both a joint above it and one below (``joints``:
+    how many voted for it)."""
     if meas is None or not meas.segment_names:
         return []
+    held = {j: up | down for j, (up, down) in _holders(skel, meas).items()}
+    reach = {n: sum(n in h for h in held.values()) for n in meas.sensors}
     votes: dict[str, list] = {}
     for joint, share in out_joints.items():
-        j = skel.joint_index(joint)
-        near = {joint} | ({skel.joint_names[skel.parents[j]]} if skel.parents[j] >= 0 else set())
-        for n, seg in zip(meas.sensors, meas.segment_names, strict=True):
-            if seg in near:
-                v = votes.setdefault(n, [seg, 0.0, 0])
-                v[1] += share
-                v[2] += 1
-    return sorted(((n, seg, score, k) for n, (seg, score, k) in votes.items()),
-                  key=lambda x: -x[2])
+        for n in held.get(skel.joint_index(joint), ()):
+            v = votes.setdefault(n, [0.0, 0])
+            v[0] += share
+            v[1] += 1
+    segment = dict(zip(meas.sensors, meas.segment_names, strict=True))
+    return sorted(((n, segment[n], score / max(reach[n], 1), k)
+                   for n, (score, k) in votes.items()), key=lambda x: -x[2])
 
 
 def _mirror(name: str) -> str:
@@ -513,8 +557,13 @@ def _diagnose(summary: dict, quality: dict, skel, meas, frames: int) -> list[Hea
             named = [n for n, *_ in top]
         elif suspects:
             named = [n for n, _, score, _ in suspects if score >= suspects[0][2] / DOMINANT_RATIO]
-            why = "the mapping or mounting of " + ", ".join(
-                f"sensor {n} on segment {seg}" for n, seg, *_ in suspects if n in named)
+            listed = ", ".join(f"sensor {n} on segment {seg}" for n, seg, *_ in suspects
+                               if n in named)
+            if len(named) > 1 and all(_mirror(n) in named and _mirror(n) != n for n in named):
+                # the joints out on both sides alike: one of the mirrored pairs swapped
+                why = f"a left-right pair of {listed} swapped (each on the other's segment)"
+            else:
+                why = f"the mapping or mounting of {listed}"
         else:
             named, why = [], "motion beyond the table the sensors cannot show"
         out.append(HealthWarning(
@@ -566,8 +615,8 @@ def _diagnose(summary: dict, quality: dict, skel, meas, frames: int) -> list[Hea
                 f"height from the estimate's (median) while the IMUs agree with it: the "
                 f"camera's calibration (its pose or intrinsics) or the IMU-camera clock "
                 f"offset is likely wrong", {"camera": cam, "keypoint_residual": round(v, 4)}))
-    spread = floor["p95"] - floor["p5"]
-    if summary["camera_used"] and spread > FLOOR_SPREAD_M and not bad and not rom_out \
+    both_ways = floor["p5"] < -FLOOR_OFF_M and floor["p95"] > FLOOR_OFF_M
+    if summary["camera_used"] and both_ways and not bad and not rom_out \
             and not kp_bad and not heading_turned and not crossed:
         out.append(HealthWarning(
             "camera", f"the estimate's lower foot runs from {100 * floor['p5']:+.0f} to "

@@ -381,10 +381,10 @@ def orientation_targets(bvh: BvhMotion, names: dict[str, str]) -> dict[str, str]
     chest = _chest(bvh, names)
     if chest is not None:
         out["spine3"] = chest
+    if "neck" in names and bvh.joint_names[bvh.parents[bvh.index(names["neck"])]] == chest:
+        out["neck"] = names["neck"]  # a neck of its own above the chest
     if "head" in names:
         out["head"] = names["head"]
-    elif "neck" in names:
-        out["neck"] = names["neck"]
     return out
 
 
@@ -584,8 +584,9 @@ MIN_BRANCH_EXCESS_RAD = np.radians(5.0)  # another branch is tried beyond the ta
 
 
 def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
-    """The same pose in the other branches of its angles, for the joints beyond their range
-    of motion by more than ``MIN_BRANCH_EXCESS_RAD``: a 3-DoF Euler joint's
+    """Other starts for the joints beyond their range of motion by more than
+    ``MIN_BRANCH_EXCESS_RAD``: the joint at neutral, and the same pose in the other branches
+    of its angles: a 3-DoF Euler joint's
     (a + pi, pi - b, c + pi) (Exp(a0 a) Exp(a1 b) Exp(a2 c) for orthonormal axes is the same
     rotation), and an arm's upper arm turned half a turn about its long axis with the elbow
     bent the other way and the forearm turned back (flexion -f, supination s + pi). A fit
@@ -596,12 +597,18 @@ def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
     out = []
     for j, kind in enumerate(skel.joint_kind):
         sl = skel.dof_slices[j]
-        if kind != "euler" or sl.stop - sl.start != 3 or excess[sl].max() < MIN_BRANCH_EXCESS_RAD:
+        if kind == "root" or excess[sl].max() < MIN_BRANCH_EXCESS_RAD:
             continue
+        if kind == "euler" and sl.stop - sl.start == 3:
+            alt = q.copy()
+            a, b, c = q[sl]
+            alt[sl] = a + np.pi, np.pi - b, c + np.pi
+            out.append(_wrapped(skel, alt))
+        # and the joint started afresh from neutral: a fit can also be caught in a local
+        # minimum (a foot flipped over a shank whose twist was wrong a frame before)
         alt = q.copy()
-        a, b, c = q[sl]
-        alt[sl] = a + np.pi, np.pi - b, c + np.pi
-        out.append(_wrapped(skel, alt))
+        alt[sl] = 0.0
+        out.append(alt)
     for side in ("l", "r"):
         s, e = skel.joint_index(f"{side}_shoulder"), skel.joint_index(f"{side}_elbow")
         ss, es = skel.dof_slices[s], skel.dof_slices[e]

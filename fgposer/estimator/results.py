@@ -171,9 +171,14 @@ def body_scale_arrays(skeleton) -> dict[str, np.ndarray]:
 
 def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
     """Write poses.npz, poses_online.csv (and poses_smoothed.csv), frames.csv (flags and
-    term costs), calibration.json and, with ground truth, metrics.json. Returns the metrics."""
+    term costs), calibration.json and, with ground truth, metrics.json. Returns the metrics,
+    with the run's health (``fgposer.estimator.health.assess``: its warnings and numbers, also
+    in calibration.json and metrics.json under "health"; docs/estimator.md, "Run health")."""
+    from fgposer.estimator.health import assess
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    health = assess(est, rec.cameras)
     # no timings here (they are in frames.csv and metrics.json): the same inputs and method
     # give the same poses.npz, byte for byte
     arrays = {"t_s": est.t_s, "flags": est.flags,
@@ -204,17 +209,26 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
         # with --uncertainty, "root_sigma_cm": the root position's sigma along its worst
         # direction, cm (root_sigma_cm above), empty where there is no covariance
         sigma = None if est.root_cov is None else root_sigma_cm(est.root_cov)
+        # "imu_residual_deg": the largest IMU orientation residual of the frame, deg, and
+        # "keypoint_residual": its median keypoint residual, share of the subject's image
+        # height (Health; empty where nothing was measured)
         writer.writerow(["frame", "t_s", "flags", *FLAG_NAMES.values(), "solve_ms",
                          *(f"cost_{t}" for t in terms),
-                         *(["root_sigma_cm"] if sigma is not None else []), "partial"])
+                         *(["root_sigma_cm"] if sigma is not None else []),
+                         "imu_residual_deg", "keypoint_residual", "partial"])
         partial = int(est.partial)
+
+        def cell(x: float, digits: int) -> str:
+            return f"{x:.{digits}f}" if np.isfinite(x) else ""
+
         for f in range(len(est.t_s)):
             bits = [int(bool(est.flags[f] & b)) for b in FLAG_NAMES]
-            extra = [] if sigma is None else \
-                [f"{sigma[f]:.4f}" if np.isfinite(sigma[f]) else ""]
+            extra = [] if sigma is None else [cell(sigma[f], 4)]
             writer.writerow([f, f"{est.t_s[f]:.6f}", int(est.flags[f]), *bits,
                              f"{est.solve_ms[f]:.3f}",
-                             *(f"{est.costs[t][f]:.6g}" for t in terms), *extra, partial])
+                             *(f"{est.costs[t][f]:.6g}" for t in terms), *extra,
+                             cell(health.imu_residual_deg[f], 2),
+                             cell(health.keypoint_residual[f], 4), partial])
     calib = est.calibration
     (out / "calibration.json").write_text(json.dumps({
         "clock_offset_ms": 1e3 * calib.clock_offset_s,
@@ -222,8 +236,10 @@ def write_estimate(est: Estimate, rec: Recording, out: str | Path) -> dict:
         "T_world_pelvis0": calib.T_world_pelvis0.tolist(),
         "R_bone_sensor": {k: v.tolist() for k, v in calib.R_bone_sensor.items()},
         "report": _jsonable(calib.report),
+        "health": _jsonable(health.to_dict()),
     }, indent=2))
     doc = metrics(est, rec)
+    doc["health"] = _jsonable(health.to_dict())
     if rec.truth is not None:
         (out / "metrics.json").write_text(json.dumps(doc, indent=2))
     return doc

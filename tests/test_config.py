@@ -183,7 +183,8 @@ def test_the_measured_cases_are_one_line_errors_naming_the_file_and_key(tmp_path
         "name = 3": "name: expected a string, got 3",
         "lagg = 10": "unknown key 'lagg' (did you mean 'lag'?); expected 'name', 'backend', "
                      "'solver', 'lag', 'max_iterations', 'relative_tolerance', "
-                     "'relinearize_threshold', 'updates_per_frame', 'terms'",
+                     "'relinearize_threshold', 'updates_per_frame', 'imu_world_yaw_sigma_deg', "
+                     "'imu_world_yaw_drift_deg_per_sqrt_s', 'terms'",
     }.items():
         path = write(tmp_path, text + "\n", "m.toml")
         got = message(load_method, path)

@@ -182,7 +182,9 @@ def test_the_covariance_grows_while_the_camera_is_blind(take, fixed_lag):
     late = (t > start + 0.5 * duration) & (t < start + duration)
     assert np.isfinite(across[late]).all() and np.isfinite(across_blind[late]).all()
     assert np.median(across_blind[late]) > 1.5 * np.median(across[late])  # 2.0 measured
-    assert np.median(worst_blind[late]) > 1.2 * np.median(worst[late])  # 1.4
+    # 1.09 measured; 1.4 before the window corrected the IMU world's heading: the heading's
+    # own uncertainty, which a blind camera hardly changes, now leads the worst direction
+    assert np.median(worst_blind[late]) > 1.05 * np.median(worst[late])
     before = t < start - 0.2
     assert np.allclose(across_blind[before], across[before], rtol=0.05)
 

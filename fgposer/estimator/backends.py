@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from fgposer.estimator.methods import MethodConfig
-from fgposer.factors import Q, X
+from fgposer.factors import Q, X, Y
 
 # the sigma scale of the priors that seed a window on a known pose (the calibration's, or the
 # last good frame's after a restart)
@@ -219,6 +219,15 @@ class FixedLag:
         self.dt_s = dt_s
         self.lag = method.lag
         self.between_noise, self._angle_sigma = _prior_noises(method)
+        # the correction of the IMU world's heading, Y(f) (fgposer.factors.imu_world_yaw):
+        # seeded at 0 with the calibration's heading sigma, a random walk from frame to frame;
+        # a restart seeds the new window on the last estimate with the same sigma
+        self.yaw = method.imu_world_yaw_sigma_deg > 0
+        self.yaw_prior = gtsam.noiseModel.Isotropic.Sigma(
+            1, np.deg2rad(max(method.imu_world_yaw_sigma_deg, 1e-9)))
+        walk = np.deg2rad(method.imu_world_yaw_drift_deg_per_sqrt_s) * np.sqrt(dt_s)
+        self.yaw_walk = gtsam.noiseModel.Isotropic.Sigma(1, max(walk, 1e-9))
+        self.h = 0.0  # the last frame's estimate, rad
         self._new_smoother()
         self._seed = None if T0 is None else (f0, T0, q0)
 
@@ -255,12 +264,14 @@ class FixedLag:
         """Add frame f (its factors and initial guess) and solve the window.
 
         The window's first frame gets priors on its seed; each later one a weak
-        between-factor tying X(f) to X(f-1).
+        between-factor tying X(f) to X(f-1). With ``imu_world_yaw_sigma_deg``, Y(f) too:
+        a prior on the first, a random walk from Y(f-1) for the later ones.
         """
         graph = gtsam.NonlinearFactorGraph()
         for factor in factors:
             graph.add(factor)
-        if self._seed is not None and self._seed[0] == f:
+        first = self._seed is not None and self._seed[0] == f
+        if first:
             _, T, q = self._seed
             self._seed = None
             pose_noise, angle_sigma = _prior_noises(self.method, SEED_SIGMA_SCALE)
@@ -280,11 +291,21 @@ class FixedLag:
         values.insert(X(f), gtsam.Pose3(T_init))
         values.insert(Q(f), np.asarray(q_init, dtype=float))
         stamp = f * self.dt_s
-        self.smoother.update(graph, values, {X(f): stamp, Q(f): stamp})
+        stamps = {X(f): stamp, Q(f): stamp}
+        if self.yaw:
+            h = np.array([self.h])
+            graph.add(gtsam.PriorFactorVector(Y(f), h, self.yaw_prior) if first
+                      else gtsam.BetweenFactorVector(Y(f - 1), Y(f), np.zeros(1),
+                                                     self.yaw_walk))
+            values.insert(Y(f), h)
+            stamps[Y(f)] = stamp
+        self.smoother.update(graph, values, stamps)
         for _ in range(self.method.updates_per_frame - 1):
             self.smoother.update()
         self.frames.append(f)
         result = self.smoother.calculateEstimate()
+        if self.yaw:
+            self.h = float(result.atVector(Y(f))[0])
         return FrameSolution(result.atPose3(X(f)).matrix(), result.atVector(Q(f)), result)
 
     def smoothed(self, f: int, solution: FrameSolution) -> Poses:

@@ -19,7 +19,8 @@ from fgposer.body import Skeleton
 from fgposer.constants import GRAVITY_WORLD_M_S2
 from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
-from fgposer.geometry import quat_wxyz_to_matrix, slerp_wxyz
+from fgposer.estimator.poses import pelvis_bone_rotations
+from fgposer.geometry import quat_wxyz_to_matrix, rotation_z, slerp_wxyz, yaw_of
 from fgposer.imu import nominal_sensor_position
 from fgposer.recording import Recording
 from fgposer.timing import sample_period
@@ -43,6 +44,10 @@ class Measurements:
         keypoints: camera -> (uv (F, K, 2) px, conf (F, K)), on the same frames (conf 0 and
             NaN where a camera has no frame within half a period).
         layout: camera -> keypoint layout name.
+        R_world_bone_hold: (N, 3, 3) each IMU's bone in the hold, world frame (the pose the
+            mountings were calibrated on, Rz(psi0) R_pelvis_bone): what the window's
+            correction of the IMU world's heading turns about (fgposer.factors.imu_world_yaw);
+            None where unknown (then there is no such correction).
     """
 
     t_s: np.ndarray
@@ -55,6 +60,7 @@ class Measurements:
     layout: dict[str, str]
     segment_names: tuple[str, ...] = ()  # (N,) joint names of imu_segments
     has_acc: np.ndarray | None = None
+    R_world_bone_hold: np.ndarray | None = None
 
     def __post_init__(self):
         if self.has_acc is None:
@@ -150,4 +156,14 @@ def build_measurements(rec: Recording, skeleton: Skeleton, calibration: Calibrat
         imu_offsets=np.array(offsets).reshape(-1, 3),
         R_world_bone=R_wb, acc_world=acc, keypoints=keypoints, layout=layout,
         segment_names=tuple(skeleton.joint_names[j] for j in segments),
-        has_acc=np.array([rec.imus[s].acc_m_s2 is not None for s in sensors], dtype=bool))
+        has_acc=np.array([rec.imus[s].acc_m_s2 is not None for s in sensors], dtype=bool),
+        R_world_bone_hold=hold_orientations(skeleton, calibration, segments))
+
+
+def hold_orientations(skeleton: Skeleton, calibration: Calibration,
+                      segments: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) the bones ``segments`` in the calibration's hold, world frame: Rz(psi0)
+    R_pelvis_bone, psi0 the hold's root heading (``calibration.calibrate_mountings`` puts each
+    bone there)."""
+    R_pb = pelvis_bone_rotations(skeleton, calibration.pose)[np.asarray(segments, dtype=int)]
+    return rotation_z(yaw_of(calibration.T_world_pelvis0[:3, :3])) @ R_pb

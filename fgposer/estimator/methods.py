@@ -39,6 +39,10 @@ class MethodConfig:
     relative_tolerance: float = 1e-3  # per-frame LM: stop below this relative cost change
     relinearize_threshold: float = 0.01  # iSAM2
     updates_per_frame: int = 2  # iSAM2 update() calls per new frame
+    # the window's correction of the IMU world's heading (fgposer.factors.imu_world_yaw):
+    # its prior sigma at the window's start (0: none) and its random walk per sqrt(s)
+    imu_world_yaw_sigma_deg: float = 0.0
+    imu_world_yaw_drift_deg_per_sqrt_s: float = 0.0
     weights: FactorWeights = field(default_factory=FactorWeights)
 
     @property
@@ -72,6 +76,10 @@ def load_method(name_or_path: str | Path, config: str | Path | None = None,
                                     defaults.relinearize_threshold, minimum=0)
     updates_per_frame = top.get("updates_per_frame", int, defaults.updates_per_frame,
                                 minimum=1)
+    yaw_sigma = top.get("imu_world_yaw_sigma_deg", float, defaults.imu_world_yaw_sigma_deg,
+                        minimum=0)
+    yaw_drift = top.get("imu_world_yaw_drift_deg_per_sqrt_s", float,
+                        defaults.imu_world_yaw_drift_deg_per_sqrt_s, minimum=0)
     terms = top.table("terms", None)
     top.finish()
     weights = load_factor_weights()
@@ -82,7 +90,8 @@ def load_method(name_or_path: str | Path, config: str | Path | None = None,
     method = MethodConfig(
         name=name, backend=backend, solver=solver, lag=file_lag, max_iterations=max_iterations,
         relative_tolerance=relative_tolerance, relinearize_threshold=relinearize_threshold,
-        updates_per_frame=updates_per_frame, weights=weights)
+        updates_per_frame=updates_per_frame, imu_world_yaw_sigma_deg=yaw_sigma,
+        imu_world_yaw_drift_deg_per_sqrt_s=yaw_drift, weights=weights)
     if lag is not None:
         method = replace(method, lag=int(lag))
     if method.lag < 1:

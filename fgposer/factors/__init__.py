@@ -6,9 +6,10 @@ over that term's measurements. All of a frame's factors share one forward-kinema
 evaluation per linearisation point (:class:`fgposer.factors.frame.FrameCache`).
 
 Variables (docs/design.md §4): ``X(t)`` a ``gtsam.Pose3`` (T_world_pelvis), ``Q(t)`` the joint
-angles (a vector of the Skeleton's DoF, rad).
+angles (a vector of the Skeleton's DoF, rad); in the window ``Y(t)`` too, the correction of the
+IMU world's heading (a 1-vector, rad; ``fgposer.factors.imu_world_yaw``).
 """
 
-from gtsam.symbol_shorthand import Q, X
+from gtsam.symbol_shorthand import Q, X, Y
 
-__all__ = ["Q", "X"]
+__all__ = ["Q", "X", "Y"]

@@ -13,8 +13,9 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fgposer.factors import Q, X
+from fgposer.factors import Q, X, Y
 from fgposer.factors.frame import FrameCache, custom_factor
+from fgposer.factors.imu_world_yaw import corrected_acceleration, uses_yaw
 from fgposer.factors.robust import robust_rows
 from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import ImuAccelerationWeights
@@ -60,10 +61,12 @@ def pelvis_acceleration_residual(T_prev: np.ndarray, T: np.ndarray, T_next: np.n
 
 
 def pelvis_acceleration_factor(t: int, offset_m: np.ndarray, acc_world_m_s2: np.ndarray,
-                               dt_s: float, weights: ImuAccelerationWeights
-                               ) -> gtsam.CustomFactor | None:
+                               dt_s: float, weights: ImuAccelerationWeights,
+                               yaw: bool = False) -> gtsam.CustomFactor | None:
     """A factor on the root poses X(t-1), X(t), X(t+1) for the pelvis sensor at ``offset_m``
-    on the root, its world acceleration (3,) at frame t (None when it is not finite)."""
+    on the root, its world acceleration (3,) at frame t (None when it is not finite).
+    ``yaw``: also on Y(t), the acceleration turned by the correction of the IMU world's
+    heading (``fgposer.factors.imu_world_yaw``)."""
     if not weights.enabled or weights.sigma_m_s2 <= 0:
         return None
     acc = np.asarray(acc_world_m_s2, dtype=float)
@@ -71,25 +74,33 @@ def pelvis_acceleration_factor(t: int, offset_m: np.ndarray, acc_world_m_s2: np.
         return None
     offset = np.asarray(offset_m, dtype=float)
     inv_sigma = 1.0 / weights.sigma_m_s2
-    keys = [X(t - 1), X(t), X(t + 1)]
+    keys = [X(t - 1), X(t), X(t + 1)] + ([Y(t)] if yaw else [])
 
     def evaluate(values: gtsam.Values, linearize: bool):
-        poses = [values.atPose3(k).matrix() for k in keys]
-        r, jac = pelvis_acceleration_residual(*poses, offset, acc, dt_s)
+        poses = [values.atPose3(k).matrix() for k in keys[:3]]
+        a, a_D_h = acc, None
+        if yaw:
+            a, a_D_h = corrected_acceleration(acc, float(values.atVector(Y(t))[0]))
+        r, jac = pelvis_acceleration_residual(*poses, offset, a, dt_s)
+        if linearize and yaw:
+            jac = jac + [-a_D_h[:, None]]
         return robust_rows(r[None], [j[None] for j in jac] if linearize else None, inv_sigma,
                            weights.cauchy_k)
 
-    return custom_factor(keys, [6, 6, 6], 3, evaluate, "pelvis acceleration")
+    return custom_factor(keys, [6, 6, 6] + ([1] if yaw else []), 3, evaluate,
+                         "pelvis acceleration")
 
 
 def imu_acceleration_factor(cache: FrameCache, t: int, segments: np.ndarray,
                             offsets: np.ndarray, acc_world_m_s2: np.ndarray, dt_s: float,
-                            weights: ImuAccelerationWeights) -> gtsam.CustomFactor | None:
+                            weights: ImuAccelerationWeights,
+                            yaw: bool = False) -> gtsam.CustomFactor | None:
     """A factor on the frames t-1, t, t+1 for all sensors with a finite measurement.
 
     Args:
         segments: (N,) bones of the sensors; offsets: (N, 3) m sensor positions on them.
         acc_world_m_s2: (N, 3) R_world_sensor f + g at frame t.
+        yaw: also on Y(t), as :func:`pelvis_acceleration_factor`.
     """
     if not weights.enabled or weights.sigma_m_s2 <= 0:
         return None
@@ -102,17 +113,23 @@ def imu_acceleration_factor(cache: FrameCache, t: int, segments: np.ndarray,
     inv_sigma = 1.0 / weights.sigma_m_s2
     D = cache.skeleton.n_dof
     name = "imu:" + ",".join(map(str, segments))
-    keys = [X(t - 1), Q(t - 1), X(t), Q(t), X(t + 1), Q(t + 1)]
+    keys = [X(t - 1), Q(t - 1), X(t), Q(t), X(t + 1), Q(t + 1)] + ([Y(t)] if yaw else [])
     for f in (t - 1, t, t + 1):
         cache.register(f, name, segments, offsets)
 
     def evaluate(values: gtsam.Values, linearize: bool):
         pts = [cache.points(values, f, name, segments, offsets, linearize)[1:]
                for f in (t - 1, t, t + 1)]
-        r, jac = imu_acceleration_residual(*pts, acc, dt_s)
+        a, a_D_h = acc, None
+        if yaw:
+            a, a_D_h = corrected_acceleration(acc, float(values.atVector(Y(t))[0]))
+        r, jac = imu_acceleration_residual(*pts, a, dt_s)
+        if jac is not None and yaw:
+            jac = jac + [-a_D_h[:, :, None]]
         return robust_rows(r, jac, inv_sigma, weights.cauchy_k)
 
-    return custom_factor(keys, [6, D] * 3, 3 * n, evaluate, "imu acceleration")
+    return custom_factor(keys, [6, D] * 3 + ([1] if yaw else []), 3 * n, evaluate,
+                         "imu acceleration")
 
 
 # sensors whose acceleration enters the window: on the trunk the assumed mid-bone position is
@@ -131,7 +148,8 @@ def _build(ctx: FrameContext) -> list:
             return []
         s = on_root[0]
         return one(pelvis_acceleration_factor(ctx.f - 1, meas.imu_offsets[s],
-                                              meas.acc_world[ctx.f - 1][s], ctx.dt_s, W))
+                                              meas.acc_world[ctx.f - 1][s], ctx.dt_s, W,
+                                              uses_yaw(ctx)))
     use = np.ones(len(meas.imu_segments), dtype=bool)
     if W.sensors == "trunk":
         use = np.array([name in TRUNK_SEGMENTS for name in meas.segment_names], dtype=bool)
@@ -139,7 +157,7 @@ def _build(ctx: FrameContext) -> list:
         return []
     return one(imu_acceleration_factor(ctx.cache, ctx.f - 1, meas.imu_segments[use],
                                        meas.imu_offsets[use], meas.acc_world[ctx.f - 1][use],
-                                       ctx.dt_s, W))
+                                       ctx.dt_s, W, uses_yaw(ctx)))
 
 
 TERM = Term("imu_acceleration", ImuAccelerationWeights, _build,

@@ -13,8 +13,9 @@ import numpy as np
 
 from fgposer.body import Pose
 from fgposer.estimator.flags import Flag
-from fgposer.factors import Q, X
+from fgposer.factors import Q, X, Y
 from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
+from fgposer.factors.imu_world_yaw import corrected_orientations, uses_yaw
 from fgposer.factors.term import FrameContext, Term, one
 from fgposer.factors.weights import OrientationWeights
 from fgposer.geometry import hat, matrix_to_quat_wxyz
@@ -61,15 +62,39 @@ def orientation_residual(pose: Pose, segments: np.ndarray, R_world_bone_meas: np
     return 2.0 * np.sqrt(2.0) * v, r_D_theta @ theta_D_root, r_D_theta @ theta_D_q
 
 
+def orientation_residual_yaw(pose: Pose, segments: np.ndarray, R_world_bone_meas: np.ndarray,
+                             R_world_bone_hold: np.ndarray, h: float, jacobians: bool = True):
+    """:func:`orientation_residual` against the measurements with the IMU world's heading
+    turned by ``h`` rad (``imu_world_yaw.corrected_orientations``), and r_D_h (N, 3, 1).
+
+    With R_meas(h + e) = R_meas(h) Exp(u e), M = R_meas^T R turns to Exp(-u e) M =
+    M Exp(-M^T u e), so dr/dh = sqrt(2) (w I + [v]x) (-M^T u).
+    """
+    A, u = corrected_orientations(R_world_bone_meas, R_world_bone_hold, h)
+    if not jacobians:
+        r, _, _ = orientation_residual(pose, segments, A, False)
+        return r, None, None, None
+    r, r_D_root, r_D_q = orientation_residual(pose, segments, A, True)
+    M = np.swapaxes(A, -1, -2) @ pose.R_world_joint[segments]
+    w, v = _half_angle_vector(M)
+    r_D_theta = np.sqrt(2.0) * (w[:, None, None] * np.eye(3) + hat(v))
+    r_D_h = r_D_theta @ -(np.swapaxes(M, -1, -2) @ u[..., None])
+    return r, r_D_root, r_D_q, r_D_h
+
+
 def orientation_factor(cache: FrameCache, t: int, segments: np.ndarray,
-                       R_world_bone_meas: np.ndarray,
-                       weights: OrientationWeights) -> gtsam.CustomFactor | None:
+                       R_world_bone_meas: np.ndarray, weights: OrientationWeights,
+                       R_world_bone_hold: np.ndarray | None = None
+                       ) -> gtsam.CustomFactor | None:
     """One factor for all IMUs of frame t; None if there is nothing to constrain.
 
     Args:
         segments: (N,) joint indices of the bones carrying IMUs.
         R_world_bone_meas: (N, 3, 3) their measured world orientations (the IMU orientation
             after calibration: R_world_imuworld R_imuworld_sensor R_bone_sensor^T).
+        R_world_bone_hold: (N, 3, 3) the bones' orientations in the hold: given, the factor
+            is also on Y(t), the correction of the IMU world's heading
+            (``fgposer.factors.imu_world_yaw``).
     """
     segments = np.asarray(segments, dtype=int)
     R_meas = np.asarray(R_world_bone_meas, dtype=float)
@@ -79,6 +104,21 @@ def orientation_factor(cache: FrameCache, t: int, segments: np.ndarray,
         return None
     whiten = np.sqrt(2.0 * weights.lam)  # lambda |r|^2 = 0.5 |whiten r|^2
     D = cache.skeleton.n_dof
+    if R_world_bone_hold is not None:
+        R_hold = np.asarray(R_world_bone_hold, dtype=float)[keep]
+
+        def evaluate_yaw(values: gtsam.Values, linearize: bool):
+            pose = cache.pose(values, t)
+            h = float(values.atVector(Y(t))[0])
+            r, r_D_root, r_D_q, r_D_h = orientation_residual_yaw(pose, segments, R_meas,
+                                                                 R_hold, h, linearize)
+            if not linearize:
+                return whiten * r.ravel(), None
+            J = root_and_q(whiten * r_D_root, whiten * r_D_q)
+            return whiten * r.ravel(), J + [whiten * r_D_h.reshape(-1, 1)]
+
+        return custom_factor([X(t), Q(t), Y(t)], [6, D, 1], 3 * len(segments), evaluate_yaw,
+                             "imu orientation")
 
     def evaluate(values: gtsam.Values, linearize: bool):
         pose = cache.pose(values, t)
@@ -92,8 +132,9 @@ def orientation_factor(cache: FrameCache, t: int, segments: np.ndarray,
 def _build(ctx: FrameContext) -> list:
     if not np.isfinite(ctx.meas.R_world_bone[ctx.f]).all():
         ctx.flags |= Flag.SENSOR_MISSING
+    hold = ctx.meas.R_world_bone_hold if uses_yaw(ctx) else None
     return one(orientation_factor(ctx.cache, ctx.f, ctx.meas.imu_segments,
-                                  ctx.meas.R_world_bone[ctx.f], ctx.weights.orientation))
+                                  ctx.meas.R_world_bone[ctx.f], ctx.weights.orientation, hold))
 
 
 TERM = Term("orientation", OrientationWeights, _build,

@@ -119,7 +119,7 @@ def _load_motion(args: argparse.Namespace):
                       duration_s=args.duration) if args.motion == "walk" else None
     template = Path(f"{Path(args.output).resolve()}.mapping.toml")
     return load_motion(args.motion, args.mapping, walk, unit_m=parse_unit(args.unit),
-                       template=template)
+                       template=template, beyond_rom=args.beyond_rom)
 
 
 MAX_SIM_CAMERAS = 16
@@ -153,6 +153,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"  retargeted {report.mapped_joints} joints: joint error "
               f"{report.joint_error_cm_mean:.1f} cm mean, {report.joint_error_cm_p95:.1f} cm "
               f"p95; feet on the floor within {report.contact_sole_height_cm_p95:.1f} cm (p95)")
+        for warning in report.warnings:
+            print(f"fgposer simulate: warning: {warning}", file=sys.stderr)
     return 0
 
 
@@ -238,17 +240,16 @@ def _print_calibration(calib) -> None:
         say(f"  calibrated on the take's start, {lo:.2f}-{hi:.2f} s, as live would be")
     heading = r.get("heading_source")
     if heading is not None:
-        line = f"  heading: from {heading}"
-        if "walking_steps" in r:
-            line += (f"; walking: {r['walking_steps']} steps, spread "
-                     f"{r['walking_spread_deg']:.0f} deg")
-        if "heading_vs_walking_deg" in r:
-            line += f", {r['heading_vs_walking_deg']:.0f} deg from the given axis"
-        say(line + f"; {r.get('reference', '?')} sensor tilted "
-            f"{r.get('reference_tilt_deg', float('nan')):.0f} deg from z up")
+        # the source that decided, why, and each other source's gap and why it was not used
+        say(f"  heading: from {r.get('heading_reason', heading)}; {r.get('reference', '?')} "
+            f"sensor tilted {r.get('reference_tilt_deg', float('nan')):.0f} deg from z up")
     if r.get("reprojection_rms_px") is not None:
         say(f"  root pose: fitted to camera {r.get('camera')}, reprojection RMS "
             f"{r['reprojection_rms_px']:.1f} px")
+    if r.get("body_scales"):
+        scales = ", ".join(f"{n} {v:.2f}" for n, v in r["body_scales"].items())
+        say(f"  body: fitted to the hold, {r['body_stature_m']:.2f} m tall (given "
+            f"{r['given_stature_m']:.2f} m); proportions of the height's: {scales}")
     sensors = r.get("sensors", {})
     if sensors:
         say(f"  {'sensor':10s} {'segment':10s} {'tilt':>5s} {'moved':>6s}  mounting (sensor axes "
@@ -304,6 +305,15 @@ def _uncertainty_summary(est, output: str) -> str:
             f"compute (see {output}/frames.csv root_sigma_cm, poses.npz root_position_cov_m2)")
 
 
+def _print_health(docs: list[dict]) -> None:
+    """Each run's health at the end (metrics doc "health"; docs/estimator.md, "Run health")."""
+    from fgposer.estimator.health import health_lines
+
+    for doc in docs:
+        for line in health_lines(doc.get("health"), doc["method"] if len(docs) > 1 else None):
+            print(line, file=sys.stderr)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from fgposer import pipeline, viz
     from fgposer.estimator.methods import load_method
@@ -335,6 +345,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(summary)
     if est.root_cov is not None:
         print(_uncertainty_summary(est, args.output))
+    _print_health([doc])
     stopped = _interrupted([est], args.output)
     if stopped:
         print(f"fgposer run: {stopped}", file=sys.stderr)
@@ -383,6 +394,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if rec.truth is not None:
         print(_metrics_table(rows))
     print(f"timeline with {', '.join(names)} side by side: rerun {path}")
+    _print_health(rows)
     stopped = _interrupted(estimates, args.output)
     if stopped:
         done = ", ".join(e.method for e in estimates)
@@ -601,9 +613,10 @@ def _cmd_live(args: argparse.Namespace) -> int:
         Path(args.report).write_text(json.dumps(report, indent=2))
     if args.output:
         out_rec = rec if kind == "replay" else online.buffered_recording()
-        pipeline.write_run(args.output, out_rec, online.to_estimate(),
-                           timeline=not args.no_rrd)
+        doc = pipeline.write_run(args.output, out_rec, online.to_estimate(),
+                                 timeline=not args.no_rrd)
         print(f"wrote {args.output}")
+        _print_health([doc])
     return 130 if counts.get("interrupted") else 0
 
 
@@ -1045,6 +1058,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(_metrics_table(rows))
     print(f"outputs in {args.output}/ (recording/, per method poses, frames.csv, "
           f"metrics.json); the timeline: rerun {args.output}/timeline.rrd")
+    _print_health(rows)
     return 0
 
 
@@ -1104,6 +1118,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--unit", metavar="UNIT",
                      help="BVH length unit: m, cm, mm, inch, cmu or metres per unit (default: "
                           "told from the figure's height)")
+    sim.add_argument("--beyond-rom", action="store_true",
+                     help="accept a BVH whose motion goes more than 20 deg beyond the "
+                          "range-of-motion table (configs/rom.toml), with a warning; "
+                          "without it such a retarget is refused as a likely mapping error")
     sim.add_argument("-o", "--output", required=True, metavar="DIR")
     sim.add_argument("--overwrite", action="store_true")
     sim.set_defaults(func=_cmd_simulate)

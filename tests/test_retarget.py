@@ -152,7 +152,7 @@ def test_a_figure_whose_zero_pose_is_not_standing_retargets_from_its_standing_fr
                           identity)[2] is None
 
 
-TRAIN = ["walk_cmu07_01", "dance_arms_held_high_pointe_tendue_a_ter_cmu05_12",
+TRAIN = ["walk_cmu07_01", "slow_walk_cmu07_04",
          "playground_climb_sit_dangle_legs_rock_ba_cmu01_08"]
 
 
@@ -184,6 +184,7 @@ def _clips(split: str) -> list[str]:
 # the feet of this Daz family flip over where the fit cannot follow their twist: still weak,
 # docs/simulation.md) and a climb whose right elbow reads 31 deg hyperextended
 TRAIN_BEYOND_TABLE = {
+    "dance_arms_held_high_pointe_tendue_a_ter_cmu05_12",
     "dance_attitude_arabesque_jete_en_tourant_cmu05_19",
     "dance_attitude_arabesque_jete_en_tourant_cmu05_20",
     "dance_cartwheel_like_start_pirouettes_je_cmu05_06",

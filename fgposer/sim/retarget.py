@@ -320,15 +320,21 @@ def fit_skeleton(bvh: BvhMotion, mapping: dict[str, str],
     # reaches the BVH's shoulders by bending our spine into a zigzag
     z = {j: base.offsets[base.joint_index(j), 2] for j in
          ("spine1", "spine2", "spine3", "neck", "head", "l_clavicle", "l_shoulder")}
+    # heights from where our pelvis joint will sit: at the BVH's hips less our hips' offset
+    # (families put their root anywhere from the hip joints' height to 10 cm above them)
+    root_z = pos["pelvis"][2]
+    if "l_hip" in pos and "r_hip" in pos:
+        root_z = (0.5 * (pos["l_hip"][2] + pos["r_hip"][2])
+                  - base.offsets[base.joint_index("l_hip"), 2])
     if all(k in pos for k in ("l_shoulder", "r_shoulder")):
-        theirs = 0.5 * (pos["l_shoulder"][2] + pos["r_shoulder"][2]) - pos["pelvis"][2]
+        theirs = 0.5 * (pos["l_shoulder"][2] + pos["r_shoulder"][2]) - root_z
         fixed = z["spine1"] + z["l_shoulder"]
         trunk = float(np.clip((theirs - fixed) / (z["spine2"] + z["spine3"] + z["l_clavicle"]),
                               0.7, 1.4))
         scale.update(spine1=trunk, spine2=trunk, spine3=trunk)
         if "head" in pos:
             neck_z = z["spine1"] + trunk * (z["spine2"] + z["spine3"] + z["neck"])
-            head = (pos["head"][2] - pos["pelvis"][2] - neck_z) / z["head"]
+            head = (pos["head"][2] - root_z - neck_z) / z["head"]
             scale["neck"] = float(np.clip(head, 0.6, 1.6))
     scaled = Skeleton.from_height(height, segment_scale=scale)
     widths = [base.joint_index(f"{s}_{j}") for s in ("l", "r") for j in ("hip", "shoulder")]
@@ -631,10 +637,10 @@ def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
 # table: weak against a measured bone, so real motion beyond the table is followed, but it
 # decides the directions the BVH leaves free, e.g. how a spine of fewer bones is split)
 W_ROT, W_POS, W_PRIOR, W_ROM = 1.0 / 0.05, 1.0 / 0.02, 0.3, 10.0
-# the ends of the chains (hands, toes, head) are followed at this share of W_ROT: their
+# the ends of the chains (hands, head) are followed at this share of W_ROT: their
 # capture is the least sure (a CMU hand is two markers) and our joints there have fewer DoF
 W_DISTAL = 0.3
-_DISTAL = ("wrist", "toe", "head")
+_DISTAL = ("wrist", "head")
 MAX_STEP_RAD = 0.5  # the largest change of any angle in one iteration
 
 
@@ -661,7 +667,8 @@ def _axial_weights(skel: Skeleton, bones: np.ndarray) -> np.ndarray:
 
 
 def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iterations,
-               w_rot=W_ROT, w_pos=W_POS, w_prior: float | np.ndarray = W_PRIOR, w_rom=W_ROM):
+               w_rot=W_ROT, w_pos=W_POS, w_prior: float | np.ndarray = W_PRIOR, w_rom=W_ROM,
+               W_axis: np.ndarray | None = None):
     """Levenberg-Marquardt on the root pose and the joint angles: bone orientations and joint
     positions, near ``prior_q`` and inside the range of motion. A step is taken only when it
     lowers the cost, and no angle moves more than ``MAX_STEP_RAD`` in one: from a poor start
@@ -669,7 +676,8 @@ def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iteration
     instead of leaping into another turn of the same rotation."""
     D = skel.n_dof
     lo, hi = skel.rom_rad[:, 0], skel.rom_rad[:, 1]
-    W_axis = _axial_weights(skel, bones)
+    if W_axis is None:
+        W_axis = _axial_weights(skel, bones)
 
     def residual(T, q, jacobian):
         pose = forward_kinematics(skel, T, q)
@@ -732,11 +740,12 @@ def _fit_frames(skel, T, q, R_target, bones, p_target, joints, w_prior, neutral,
     F = len(R_target)
     T_all = np.tile(np.eye(4), (F, 1, 1))
     q_all = np.zeros((F, skel.n_dof))
+    W_axis = _axial_weights(skel, bones)
     for f in range(F):
         first = f == 0
         prior_q = np.where(neutral, 0.0, q) if not first else skel.zero_pose()
         fit = dict(R_target=R_target[f], bones=bones, p_target=p_target[f], joints=joints,
-                   prior_q=prior_q, w_prior=w_prior)
+                   prior_q=prior_q, w_prior=w_prior, W_axis=W_axis)
         T, q, cost = _fit_frame(skel, T, q, iterations=8 * iterations if first else iterations,
                                 **fit)
         q = _wrapped(skel, q)

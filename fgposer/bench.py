@@ -167,7 +167,18 @@ def _motion(seq: Sequence):
 
     if seq.motion.startswith("walk:"):
         return load_motion("walk", walk=walk_params(seq.motion))[0]
-    return load_motion(seq.motion, unit_m=seq.unit_m)[0]
+    stat = Path(seq.motion).stat()  # a changed file is loaded afresh
+    return _clip_motion(seq.motion, seq.unit_m, stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=4)
+def _clip_motion(path: str, unit_m: float | None, mtime_ns: int, size: int):
+    """A BVH clip read and retargeted, kept for the next sequences of the same clip that
+    this process runs (the wide suite runs each clip for 2 layouts x 3 seeds, back to back;
+    retargeting is the slow part of a short clip). A refusal is not kept: it raises again."""
+    from fgposer.pipeline import load_motion
+
+    return load_motion(path, unit_m=unit_m)[0]
 
 
 def walk_params(motion: str):

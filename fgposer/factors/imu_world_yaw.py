@@ -58,7 +58,6 @@ def corrected_acceleration(acc_world: np.ndarray, h: float):
 def uses_yaw(ctx) -> bool:
     """Whether frame ``ctx.f``'s IMU factors take the heading correction Y(f): the window,
     with the method's ``imu_world_yaw_sigma_deg`` above 0 and the hold's bone orientations
-    known (``Measurements.R_world_bone_hold``; the live estimator's growing measurements have
-    none)."""
+    known (``Measurements.R_world_bone_hold``; None or absent: no correction)."""
     return bool(ctx.temporal and ctx.method.imu_world_yaw_sigma_deg > 0
                 and getattr(ctx.meas, "R_world_bone_hold", None) is not None)

@@ -30,7 +30,12 @@ from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.flags import Flag
-from fgposer.estimator.measurements import GRAVITY_WORLD_M_S2, Measurements, bracket
+from fgposer.estimator.measurements import (
+    GRAVITY_WORLD_M_S2,
+    Measurements,
+    bracket,
+    hold_orientations,
+)
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.run import Estimator
 from fgposer.estimator.startup import LiveState, Startup, default_reference, needs_stamp
@@ -95,8 +100,9 @@ class _LiveMeasurements:
     ``fgposer.estimator.measurements.Measurements``)."""
 
     def __init__(self, sensors, imu_segments, imu_offsets, segment_names, has_acc, layouts,
-                 n_keypoints):
+                 n_keypoints, R_world_bone_hold=None):
         self.sensors = sensors
+        self.R_world_bone_hold = R_world_bone_hold  # for the window's heading correction
         self.imu_segments = imu_segments
         self.imu_offsets = imu_offsets
         self.segment_names = segment_names
@@ -375,7 +381,8 @@ class OnlineEstimator:
             acc_world=m.acc_world[:F].copy(),
             keypoints={c: (uv[:F].copy(), conf[:F].copy()) for c, (uv, conf)
                        in m.keypoints.items()},
-            layout=dict(m.layout), segment_names=m.segment_names, has_acc=m.has_acc)
+            layout=dict(m.layout), segment_names=m.segment_names, has_acc=m.has_acc,
+            R_world_bone_hold=m.R_world_bone_hold)
         return Estimate(self.method.name, meas.t_s, T_on, q_on, T_sm, q_sm,
                         np.array([r.flags for r in rs], dtype=np.int64), costs,
                         np.array([r.solve_ms for r in rs]), self.calibration, self.skeleton,
@@ -525,7 +532,8 @@ class OnlineEstimator:
             sensors, segments, offsets, tuple(skel.joint_names[j] for j in segments),
             np.array([rec.imus[s].acc_m_s2 is not None for s in sensors], dtype=bool),
             {c: self.layouts[c] for c in self.cameras if c in rec.keypoints},
-            {c: len(rec.keypoints[c].names) for c in self.cameras if c in rec.keypoints})
+            {c: len(rec.keypoints[c].names) for c in self.cameras if c in rec.keypoints},
+            hold_orientations(skel, calib, segments))
         t = self._frame_times()
         dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0 / 60.0
         self._estimator = Estimator.from_measurements(self.method, skel, calib, meas,

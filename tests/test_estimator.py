@@ -99,8 +99,9 @@ def test_outputs_have_the_promised_shape(sim, walk, calibration, tmp_path):
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
     assert on_disk == doc
     assert set(on_disk) == {"method", "frames", "partial", "online", "smoothed", "contact",
-                            "speed"}
+                            "speed", "health"}
     assert on_disk["partial"] is False
+    assert {"warnings", "restart_share"} <= set(on_disk["health"])  # docs/estimator.md
     assert set(on_disk["online"]) == set(METRIC_KEYS)
     assert set(on_disk["contact"]) >= {"precision", "recall", "l", "r", "paper"}
     assert set(on_disk["speed"]) == {"ms_per_frame_median", "ms_per_frame_p95",

@@ -167,6 +167,11 @@ def _motion(seq: Sequence):
 
     if seq.motion.startswith("walk:"):
         return load_motion("walk", walk=walk_params(seq.motion))[0]
+    return _clip(seq)[0]
+
+
+def _clip(seq: Sequence):
+    """(motion, the retarget's warnings) of a BVH clip (see :func:`_clip_motion`)."""
     stat = Path(seq.motion).stat()  # a changed file is loaded afresh
     return _clip_motion(seq.motion, seq.unit_m, stat.st_mtime_ns, stat.st_size)
 
@@ -175,10 +180,13 @@ def _motion(seq: Sequence):
 def _clip_motion(path: str, unit_m: float | None, mtime_ns: int, size: int):
     """A BVH clip read and retargeted, kept for the next sequences of the same clip that
     this process runs (the wide suite runs each clip for 2 layouts x 3 seeds, back to back;
-    retargeting is the slow part of a short clip). A refusal is not kept: it raises again."""
+    retargeting is the slow part of a short clip). Motion beyond the range-of-motion table is
+    let through (``beyond_rom``: the suite measures the estimator on every clip; its tables
+    name those clips); any other refusal raises, and is not kept: it raises again."""
     from fgposer.pipeline import load_motion
 
-    return load_motion(path, unit_m=unit_m)[0]
+    motion, report = load_motion(path, unit_m=unit_m, beyond_rom=True)
+    return motion, tuple(report.warnings) if report is not None else ()
 
 
 def walk_params(motion: str):
@@ -218,7 +226,7 @@ def run_sequence_recorded(seq: Sequence) -> dict:
 
     t0 = time.perf_counter()
     try:
-        motion = _motion(seq)
+        motion, warnings = (_motion(seq), ()) if seq.motion.startswith("walk:") else _clip(seq)
     except FgposerError as err:
         return _failed(seq, "refused", str(err))
     except Exception as err:  # noqa: BLE001 - one clip's failure must not end the suite
@@ -228,7 +236,8 @@ def run_sequence_recorded(seq: Sequence) -> dict:
         out = _run_on_motion(seq, motion)
     except Exception as err:  # noqa: BLE001
         return _failed(seq, "error", f"{type(err).__name__}: {err}", traceback.format_exc())
-    return {**out, "status": "ok", "wall_s": time.perf_counter() - t0}
+    return {**out, "status": "ok", "wall_s": time.perf_counter() - t0,
+            "motion_warnings": list(warnings)}
 
 
 def _failed(seq: Sequence, status: str, reason: str, trace: str | None = None) -> dict:
@@ -543,6 +552,7 @@ class WideCell:
     restarts: list[float] = field(default_factory=list)  # fixed-lag, % of frames
     true_body: list[float] = field(default_factory=list)  # fixed-lag online, cm
     failed: list[tuple[int, str, str]] = field(default_factory=list)
+    motion_warnings: list[str] = field(default_factory=list)  # the retarget's, once each
 
     def value(self, column: str) -> float:
         """A column's value for the clip: the mean over the seeds that ran (``fl_worst``:
@@ -571,6 +581,8 @@ def wide_cells(results: list[dict]) -> dict[str, dict[str, dict[str, WideCell]]]
             continue
         fl, pf, imu = (_method(r, m) for m in (WIDE_FL, WIDE_PF, WIDE_IMU))
         cell.seeds.append(r["seed"])
+        cell.motion_warnings += [w for w in r.get("motion_warnings", [])
+                                 if w not in cell.motion_warnings]
         if fl:
             cell.fl.append(fl["online"]["global_mpjpe_cm"])
             cell.orient.append(fl["online"]["orientation_error_deg"])
@@ -605,6 +617,17 @@ MORE_COLUMNS = (("fl_smoothed", "FL smoothed", 1), ("imu_only", "IMU-only", 1),
 
 
 def _notes(by_layout: dict[str, WideCell]) -> str:
+    beyond = next((w for c in by_layout.values() for w in c.motion_warnings), None)
+    text = _notes_failed(by_layout)
+    if beyond is None:
+        return text
+    # "the motion goes beyond the range-of-motion table (configs/rom.toml) by more than
+    # 20 deg: r_ankle_dorsiflexion 54 deg, ..." (retarget.check_retarget)
+    return "; ".join(t for t in (f"truth {_reason(beyond.replace('the motion goes ', ''))}",
+                                 text) if t)
+
+
+def _notes_failed(by_layout: dict[str, WideCell]) -> str:
     notes: dict[str, list[str]] = {}
     for layout, cell in by_layout.items():
         for seed, status, reason in cell.failed:

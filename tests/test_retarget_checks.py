@@ -94,7 +94,8 @@ def test_cmu_asf_19_joint_family_of_real_motion(bvh_dir, tmp_path):
 def test_a_wrong_mapping_is_refused_naming_the_joints_and_writing_the_template(
         turning_walk, tmp_path):
     path = tmp_path / "mixamo.bvh"
-    write_family_bvh(path, turning_walk, family_from_names(FAMILIES["mixamo"], _PARENTS),
+    start = turning_walk.frames(0, int(4 * turning_walk.rate_hz))  # a bad fit is slow
+    write_family_bvh(path, start, family_from_names(FAMILIES["mixamo"], _PARENTS),
                      rate_hz=30.0)
     bvh = read_bvh(path)
     # the knees swapped with the elbows: the fit cannot follow the BVH's joints
@@ -109,7 +110,7 @@ def test_a_wrong_mapping_is_refused_naming_the_joints_and_writing_the_template(
 
 
 def test_motion_beyond_the_range_of_motion_is_refused_unless_allowed(turning_walk, tmp_path):
-    walk = turning_walk
+    walk = turning_walk.frames(0, int(4 * turning_walk.rate_hz))
     q = walk.q.copy()
     knee = walk.skeleton.dof_names.index("l_knee_flexion")
     q[:, knee] = np.radians(-45.0)  # the knee bent 40 deg backwards (beyond -5) all along

@@ -587,6 +587,7 @@ def _rom_excess(skel: Skeleton, q: np.ndarray) -> np.ndarray:
 
 
 MIN_BRANCH_EXCESS_RAD = np.radians(5.0)  # another branch is tried beyond the table this far
+MAX_BRANCH_JOINTS = 3  # ... for the joints furthest beyond it, at most this many a frame
 
 
 def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
@@ -601,10 +602,11 @@ def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
     bones; each is wrapped (:func:`_wrapped`)."""
     excess = _rom_excess(skel, q)
     out = []
-    for j, kind in enumerate(skel.joint_kind):
-        sl = skel.dof_slices[j]
-        if kind == "root" or excess[sl].max() < MIN_BRANCH_EXCESS_RAD:
-            continue
+    worst = sorted((j for j, kind in enumerate(skel.joint_kind) if kind != "root"
+                    and excess[skel.dof_slices[j]].max() >= MIN_BRANCH_EXCESS_RAD),
+                   key=lambda j: -excess[skel.dof_slices[j]].max())
+    for j in worst[:MAX_BRANCH_JOINTS]:  # a wrong mapping puts every joint beyond: not all
+        sl, kind = skel.dof_slices[j], skel.joint_kind[j]
         if kind == "euler" and sl.stop - sl.start == 3:
             alt = q.copy()
             a, b, c = q[sl]
@@ -618,7 +620,7 @@ def _other_branches(skel: Skeleton, q: np.ndarray) -> list[np.ndarray]:
     for side in ("l", "r"):
         s, e = skel.joint_index(f"{side}_shoulder"), skel.joint_index(f"{side}_elbow")
         ss, es = skel.dof_slices[s], skel.dof_slices[e]
-        if max(excess[ss].max(), excess[es].max()) < MIN_BRANCH_EXCESS_RAD:
+        if s not in worst[:MAX_BRANCH_JOINTS] and e not in worst[:MAX_BRANCH_JOINTS]:
             continue
         # the upper arm's long axis in its own frame is the elbow's offset; the elbow's
         # supination axis is the forearm's (skeleton.py)

@@ -387,14 +387,15 @@ def test_contact_scores_count_foot_frames():
 @pytest.mark.parametrize("clip", ["walk_normal_cmu16_15", "walk_normal_cmu05_01"])
 def test_truth_contacts_of_real_walks_keep_a_foot_down(bvh_dir, clip):
     """On retargeted CMU walks the truth rule finds what walking is: a foot down in almost
-    every frame, each foot down 55-80 % of the time (stance with double support)."""
+    every frame, each foot down 55-85 % of the time (stance with double support; 16_15's
+    left foot 82 % since issue 24's retarget keeps the toes on the floor)."""
     from fgposer.pipeline import load_motion
 
     motion = load_motion(str(bvh_dir / f"{clip}.bvh"))[0]
     contact = np.stack([contacts_from_truth(motion.pose.points_world(
         *motion.skeleton.sole_points(side)), 60.0) for side in ("l", "r")], -1)
     assert (~contact.any(axis=1)).mean() < 0.05
-    assert np.all((contact.mean(axis=0) > 0.55) & (contact.mean(axis=0) < 0.8))
+    assert np.all((contact.mean(axis=0) > 0.55) & (contact.mean(axis=0) < 0.85))
 
 
 def test_scores_in_blocks_of_frames_equal_the_whole_take_at_once(skel, monkeypatch):

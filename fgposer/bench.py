@@ -163,15 +163,16 @@ def wide_suite(data_dir: str | Path = "../shared/data", seeds=WIDE_SEEDS,
 
 
 def _motion(seq: Sequence):
+    return _loaded(seq)[0]
+
+
+def _loaded(seq: Sequence):
+    """(motion, the retarget's warnings: none for a walk) of a sequence (a BVH clip: see
+    :func:`_clip_motion`)."""
     from fgposer.pipeline import load_motion
 
     if seq.motion.startswith("walk:"):
-        return load_motion("walk", walk=walk_params(seq.motion))[0]
-    return _clip(seq)[0]
-
-
-def _clip(seq: Sequence):
-    """(motion, the retarget's warnings) of a BVH clip (see :func:`_clip_motion`)."""
+        return load_motion("walk", walk=walk_params(seq.motion))[0], ()
     stat = Path(seq.motion).stat()  # a changed file is loaded afresh
     return _clip_motion(seq.motion, seq.unit_m, stat.st_mtime_ns, stat.st_size)
 
@@ -226,7 +227,7 @@ def run_sequence_recorded(seq: Sequence) -> dict:
 
     t0 = time.perf_counter()
     try:
-        motion, warnings = (_motion(seq), ()) if seq.motion.startswith("walk:") else _clip(seq)
+        motion, warnings = _loaded(seq)
     except FgposerError as err:
         return _failed(seq, "refused", str(err))
     except Exception as err:  # noqa: BLE001 - one clip's failure must not end the suite

@@ -37,6 +37,7 @@ from scipy.optimize import least_squares
 
 from fgposer.body import forward_kinematics
 from fgposer.estimator.flags import Flag
+from fgposer.factors.joint_limits import rom_residual
 
 # ---------------------------------------------------------------- thresholds (measured)
 # restarts: the issue's limit
@@ -266,8 +267,7 @@ def rom_violation_deg(est) -> np.ndarray:
     """(F, D) each joint angle's range-of-motion violation in each frame, deg (0 inside the
     table)."""
     _, q = _final(est)
-    rom = np.asarray(est.skeleton.rom_rad, dtype=float)
-    return np.degrees(np.maximum(rom[:, 0] - q, 0.0) + np.maximum(q - rom[:, 1], 0.0))
+    return np.degrees(np.abs(rom_residual(q, np.asarray(est.skeleton.rom_rad, dtype=float))[0]))
 
 
 def floor_heights_m(est) -> np.ndarray:

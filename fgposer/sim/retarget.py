@@ -37,6 +37,7 @@ from fgposer.body.anthropometry import ASSUMED, RATIOS
 from fgposer.body.kinematics import lowest_point
 from fgposer.config import load_config
 from fgposer.errors import FgposerError
+from fgposer.factors.joint_limits import rom_residual
 from fgposer.geometry import angle_between, exp_so3, log_so3
 from fgposer.io.bvh import BvhMotion
 from fgposer.sim.motion import Motion
@@ -520,8 +521,7 @@ MAX_ROM_EXCESS_DEG = 20.0
 def rom_excess_deg(skel: Skeleton, q: np.ndarray) -> dict[str, float]:
     """DoF name -> its largest excursion beyond the range of motion over ``q`` (F, D), deg;
     only the DoFs that leave it, largest first."""
-    lo, hi = skel.rom_rad[:, 0], skel.rom_rad[:, 1]
-    excess = np.degrees(np.maximum(lo - q, q - hi).max(axis=0))
+    excess = np.degrees(_rom_excess(skel, q).max(axis=0))
     order = np.argsort(-excess)
     return {skel.dof_names[d]: float(excess[d]) for d in order if excess[d] > 0}
 
@@ -582,8 +582,8 @@ def _wrapped(skel: Skeleton, q: np.ndarray) -> np.ndarray:
 
 
 def _rom_excess(skel: Skeleton, q: np.ndarray) -> np.ndarray:
-    """(D,) how far each angle of ``q`` is beyond its range of motion, rad (0 inside)."""
-    return np.maximum(np.maximum(skel.rom_rad[:, 0] - q, q - skel.rom_rad[:, 1]), 0.0)
+    """(..., D) how far each angle of ``q`` is beyond its range of motion, rad (0 inside)."""
+    return np.abs(rom_residual(q, skel.rom_rad)[0])
 
 
 MIN_BRANCH_EXCESS_RAD = np.radians(5.0)  # another branch is tried beyond the table this far
@@ -677,13 +677,12 @@ def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iteration
     (a figure resting with its arms down against our T-pose) the fit walks to the pose
     instead of leaping into another turn of the same rotation."""
     D = skel.n_dof
-    lo, hi = skel.rom_rad[:, 0], skel.rom_rad[:, 1]
     if W_axis is None:
         W_axis = _axial_weights(skel, bones)
 
     def residual(T, q, jacobian):
         pose = forward_kinematics(skel, T, q)
-        outside = np.minimum(q - lo, 0.0) + np.maximum(q - hi, 0.0)
+        outside, beyond = rom_residual(q, skel.rom_rad)  # the hinge and its derivative
         if jacobian:
             R, th_root, th_q = pose.rotation_jacobians(bones)
             p, p_root, p_q = pose.joint_jacobians()
@@ -699,7 +698,7 @@ def _fit_frame(skel, T, q, R_target, bones, p_target, joints, prior_q, iteration
             w_rot * (W_axis @ np.concatenate([th_root, th_q], axis=2)).reshape(-1, 6 + D),
             w_pos * np.concatenate([p_root[joints], p_q[joints]], axis=2).reshape(-1, 6 + D),
             np.concatenate([np.zeros((D, 6)), np.diag(np.broadcast_to(w_prior, D))], axis=1),
-            np.concatenate([np.zeros((D, 6)), np.diag(w_rom * (outside != 0))], axis=1),
+            np.concatenate([np.zeros((D, 6)), np.diag(w_rom * beyond)], axis=1),
         ])
         return r, J
 

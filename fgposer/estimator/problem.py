@@ -17,7 +17,8 @@ from fgposer.factors.contact import contact_confidence, lower_foot
 from fgposer.factors.frame import FrameCache
 from fgposer.factors.keypoints import adaptive_biweight
 from fgposer.factors.term import FrameContext
-from fgposer.geometry import angle_between
+from fgposer.geometry import angle_between, log_so3
+from fgposer.imu import sensor_position
 
 CONTACT_HEIGHT_M = 0.03  # a still foot is down if its lowest sole point is this close to
 # the lower foot's
@@ -102,24 +103,80 @@ def foot_confidence(meas: Measurements, f: int, method: MethodConfig,
     return out
 
 
-def foot_stillness(meas: Measurements, f: int, dt_s: float) -> dict[str, float]:
-    """How still each foot is in [0, 1], from its IMU's free acceleration and rate of turn
-    (the rate alone for an IMU without accelerometer; 0 without a foot IMU: then no foot is
-    assumed planted)."""
+SHANK_STILL_RATE_RAD_S = 5.0  # a shank turns about a planted ankle (1-3 rad/s in stance),
+# a swinging one at 5-10 rad/s: the rate falls off to 0 here
+SHANK_STILL_FRAMES = 3  # the ankle's acceleration stays low over this many frames
+
+
+def _world_rate(meas: Measurements, f: int, i: int, dt_s: float) -> np.ndarray | None:
+    """The bone's angular velocity (3,) rad/s, world frame, from frame f-1 to f; None where
+    unknown."""
+    if f < 1:
+        return None
+    R0, R1 = meas.R_world_bone[f - 1, i], meas.R_world_bone[f, i]
+    if not (np.isfinite(R0).all() and np.isfinite(R1).all()):
+        return None
+    return log_so3(R1 @ R0.T) / dt_s
+
+
+def ankle_acceleration(meas: Measurements, f: int, i: int, r_bone: np.ndarray,
+                       dt_s: float) -> float:
+    """|a| (m/s^2) of the ankle, from the shank IMU i's gravity-free acceleration moved along
+    the shank by ``r_bone`` (3,) m, bone frame, sensor to ankle: a + alpha x r + w x (w x r),
+    the rates from the orientations of frames f-2..f (NaN where unknown)."""
+    acc = meas.acc_world[f, i]
+    w1, w0 = _world_rate(meas, f, i, dt_s), _world_rate(meas, f - 1, i, dt_s)
+    if w1 is None or w0 is None or not np.isfinite(acc).all():
+        return float("nan")
+    r = meas.R_world_bone[f, i] @ r_bone
+    alpha = (w1 - w0) / dt_s
+    return float(np.linalg.norm(acc + np.cross(alpha, r) + np.cross(w1, np.cross(w1, r))))
+
+
+def foot_stillness(meas: Measurements, f: int, dt_s: float,
+                   shank_to_ankle: dict[str, np.ndarray] | None = None) -> dict[str, float]:
+    """How still each foot is in [0, 1].
+
+    A foot IMU: from its free acceleration and rate of turn (the rate alone for an IMU
+    without accelerometer). A shank IMU (no foot IMU; ``shank_to_ankle``: side -> the sensor
+    to the ankle (3,) m, shank frame): from the ankle's acceleration, the shank's moved to
+    the ankle, over the last ``SHANK_STILL_FRAMES`` frames, and the shank's rate of turn.
+    0 without either: then no foot is assumed planted."""
     out = {}
     for side in ("l", "r"):
         i = meas.foot_sensor(side)
-        if i is None or meas.segment_names[i] != f"{side}_ankle":
-            out[side] = 0.0
+        out[side] = 0.0
+        if i is None:
             continue
         rate = _foot_rate(meas, f, i, dt_s)
+        if meas.segment_names[i] == f"{side}_knee":
+            if shank_to_ankle is None or side not in shank_to_ankle or \
+                    not meas.has_acc[i] or not np.isfinite(rate):
+                continue
+            acc = max(ankle_acceleration(meas, g, i, shank_to_ankle[side], dt_s)
+                      for g in range(f - SHANK_STILL_FRAMES + 1, f + 1))
+            if np.isfinite(acc):
+                out[side] = float(max(0.0, 1.0 - acc / STILL_ACC_M_S2)
+                                  * max(0.0, 1.0 - rate / SHANK_STILL_RATE_RAD_S))
+            continue
+        if meas.segment_names[i] != f"{side}_ankle":
+            continue
         acc = meas.acc_world[f, i]
         if not np.isfinite(rate) or (meas.has_acc[i] and not np.isfinite(acc).all()):
-            out[side] = 0.0
             continue
         still_acc = max(0.0, 1.0 - np.linalg.norm(acc) / STILL_ACC_M_S2) if meas.has_acc[i] \
             else 1.0
         out[side] = float(still_acc * max(0.0, 1.0 - rate / STILL_RATE_RAD_S))
+    return out
+
+
+def shank_to_ankle(skeleton) -> dict[str, np.ndarray]:
+    """side -> the nominal shank sensor's place to the ankle (3,) m, shank frame
+    (:func:`fgposer.imu.sensor_position`)."""
+    out = {}
+    for side in ("l", "r"):
+        ankle = skeleton.joint_index(f"{side}_ankle")
+        out[side] = skeleton.offsets[ankle] - sensor_position(skeleton, f"{side}_knee")
     return out
 
 
@@ -155,7 +212,7 @@ def frame_context(cache: FrameCache, f: int, meas: Measurements, method: MethodC
     ctx.lower_foot = lower_foot(prev.lowest_z)
     _biweights(ctx)
     lowest = min(prev.lowest_z.values())
-    still = foot_stillness(meas, f, dt_s)
+    still = foot_stillness(meas, f, dt_s, shank_to_ankle(cache.skeleton))
     ctx.feet_down = {side: still[side] for side in ("l", "r")
                      if still[side] > 0.0 and prev.lowest_z[side] < lowest + CONTACT_HEIGHT_M}
     if not ctx.feet_down:

@@ -39,6 +39,7 @@ def _unused_port() -> int:
         return sock.getsockname()[1]
 
 
+@pytest.mark.slow  # a 2-worker cluster started, and the subset run twice: ~60 s
 def test_a_local_dask_cluster_gives_what_local_processes_give(tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
     faulthandler.dump_traceback_later(WATCHDOG_S, exit=True)

@@ -160,6 +160,7 @@ def test_scene_setup_recovers_the_subject_and_the_mountings(dataset):
     np.testing.assert_allclose(T0[:3, 3], setup.model.T_world_pelvis[0, :3, 3], atol=0.15)
 
 
+@pytest.mark.slow  # the 12 s scene estimated by three methods: ~45 s
 def test_bench_scores_the_protocol_and_reports_it(dataset, tmp_path):
     text, results = bench_totalcapture(dataset["root"], tmp_path / "out", scenes="paper",
                                        camera=dataset["camera"],
@@ -178,6 +179,7 @@ def test_bench_scores_the_protocol_and_reports_it(dataset, tmp_path):
     assert (tmp_path / "out" / "tables.md").read_text() == text
 
 
+@pytest.mark.slow  # the 12 s scene calibrated on its hold and estimated by fixed-lag: ~40 s
 def test_bench_with_our_hold_calibration(dataset, tmp_path):
     _, (r,) = bench_totalcapture(dataset["root"], tmp_path / "out", calibration="hold",
                                  camera=dataset["camera"], keypoints_dir=dataset["keypoints"],

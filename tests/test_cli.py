@@ -66,7 +66,8 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     rec = tmp_path / "rec"
     assert run("simulate", "--duration", "7", "--seed", "2", "-o", str(rec)).returncode == 0
     out = tmp_path / "out"
-    done = run("run", str(rec), "--method", "full", "-o", str(out))
+    # --no-rrd: the timeline is test_run_writes_a_timeline_unless_asked_not_to's
+    done = run("run", str(rec), "--method", "full", "--no-rrd", "-o", str(out))
     assert done.returncode == 0, done.stderr
     assert "global MPJPE cm" in done.stdout and "calibrated: hold" in done.stderr
     assert "frame/s" in done.stderr  # the progress bar
@@ -93,7 +94,8 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     assert "root position sigma (smoothed" in done.stdout
     assert "root_sigma_cm" in (out / "frames.csv").read_text().splitlines()[0].split(",")
     assert "uncertainty_ms_median" in json.loads((out / "metrics.json").read_text())["speed"]
-    assert run("run", str(rec), "--method", "full", "--no-rrd", "-o", str(out),
+    # a per-frame method again (imu-only, the cheapest): no smoothed poses, no sigma
+    assert run("run", str(rec), "--method", "imu-only", "--no-rrd", "-o", str(out),
                "--overwrite").returncode == 0
     assert not (out / "poses_smoothed.csv").exists()
     assert "root_sigma_cm" not in (out / "frames.csv").read_text().splitlines()[0]
@@ -107,7 +109,8 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
 
 
 def test_demo_runs_three_methods(tmp_path):
-    done = run("demo", "--duration", "8", "-o", str(tmp_path / "demo"))
+    # 6 s: the shortest walk (its hold, the stamp and the first steps)
+    done = run("demo", "--duration", "6", "-o", str(tmp_path / "demo"))
     assert done.returncode == 0, done.stderr
     for method in ("imu-only", "full", "fixed-lag"):
         assert method in done.stdout
@@ -118,12 +121,15 @@ def test_demo_runs_three_methods(tmp_path):
 def test_run_writes_a_timeline_unless_asked_not_to(tmp_path):
     rec = tmp_path / "rec"
     assert run("simulate", "--duration", "6", "--seed", "3", "-o", str(rec)).returncode == 0
-    with_rrd = run("run", str(rec), "-o", str(tmp_path / "a"))
+    # imu-only (the cheapest method) where the test is about the timeline, not the method
+    with_rrd = run("run", str(rec), "--method", "imu-only", "-o", str(tmp_path / "a"))
     assert with_rrd.returncode == 0, with_rrd.stderr
     assert (tmp_path / "a" / "timeline.rrd").is_file() and "rerun " in with_rrd.stdout
-    without = run("run", str(rec), "--no-rrd", "-o", str(tmp_path / "b"))
+    without = run("run", str(rec), "--method", "imu-only", "--no-rrd", "-o",
+                  str(tmp_path / "b"))
     assert without.returncode == 0 and not (tmp_path / "b" / "timeline.rrd").exists()
-    both = run("compare", str(rec), "--methods", "full,fixed-lag", "-o", str(tmp_path / "c"))
+    both = run("compare", str(rec), "--methods", "imu-only,fixed-lag", "-o",
+               str(tmp_path / "c"))
     assert both.returncode == 0, both.stderr
     assert "fixed-lag" in both.stdout and (tmp_path / "c" / "timeline.rrd").is_file()
     missing = run("view", str(tmp_path / "b"))

@@ -63,8 +63,14 @@ def test_every_preset_tracks_the_walk(sim, walk, calibration, name):
         assert "smoothed" not in doc
 
 
+# 30 frames (0.5 s): L-BFGS costs ~0.45 s a frame here (13.5 s for these 30, 69 s for 120
+# frames; the batch window 3.7 s against 22 s), and on 30 frames both stay within 0.2 cm of LM
+# (measured: LM 5.46, L-BFGS 5.61, batch 2.98 cm global MPJPE online)
+REFERENCE_SOLVER_FRAMES = 30
+
+
 def test_lbfgs_and_batch_reference_solvers(sim, walk, calibration):
-    short = walk.frames(0, 120)
+    short = walk.frames(0, REFERENCE_SOLVER_FRAMES)
     rec = simulate(short, load_sensor_layout("totalcapture13"), cameras_for_motion(walk, 1),
                    load_noise_profile("realistic"), seed=5).recording
     lm = Estimator(rec, load_method("full"), walk.skeleton, calibration).run()

@@ -244,7 +244,8 @@ def _fgposer(*args, cwd):
 def test_run_exports_and_export_command_agree(tmp_path):
     """simulate -> run --export -> export: the files of both are the same poses, and user
     mistakes are one line and exit code 2."""
-    assert _fgposer("simulate", "--duration", "7", "-o", "sim", cwd=tmp_path).returncode == 0
+    # 6 s, the shortest walk: the test is about the files, not the estimate
+    assert _fgposer("simulate", "--duration", "6", "-o", "sim", cwd=tmp_path).returncode == 0
     done = _fgposer("run", "sim", "-o", "run", "--export", "bvh,mot", "--no-rrd", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     run = tmp_path / "run"

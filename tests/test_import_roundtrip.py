@@ -269,6 +269,10 @@ def _vendor_ids(fmt: str) -> dict[str, str]:
             "csv": {s: s for s in STARTS}}[fmt]
 
 
+# an 11 s take estimated by fixed-lag once per format and once directly (~20-40 s a format):
+# the acceptance test of the importers (issue 24: within 15 % of the direct run), whose
+# numbers above were measured on this take
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", list(WRITERS))
 def test_imported_take_estimates_as_well_as_the_direct_run(fmt, take, camera_files, tmp_path):
     rec, direct = take["rec"], take["direct"]

@@ -34,13 +34,27 @@ def rec():
                     load_noise_profile("realistic"), 3).recording
 
 
+@pytest.fixture(scope="module")
+def direct(rec):
+    """``Estimator(rec, method).run()`` of each method, run once for the tests that compare a
+    replay with it (the tests that use it share an xdist_group, so one worker runs it)."""
+    runs = {}
+
+    def get(name):
+        if name not in runs:
+            runs[name] = Estimator(rec, load_method(name)).run()
+        return runs[name]
+    return get
+
+
 def _poses(poses, kind):
     by_frame = {p.frame: p for p in poses if p.kind == kind}
     return np.array([by_frame[f].T for f in range(len(by_frame))])
 
 
+@pytest.mark.xdist_group("live_direct")
 @pytest.mark.parametrize("name", ["fixed-lag", "full"])
-def test_a_replay_gives_the_poses_of_run(rec, name):
+def test_a_replay_gives_the_poses_of_run(rec, direct, name):
     method = load_method(name)
     online = online_estimator_for(rec, method)
     poses = replay(rec, online)
@@ -48,7 +62,7 @@ def test_a_replay_gives_the_poses_of_run(rec, name):
         LiveState.HOLD_FOUND, LiveState.WAITING_FOR_STAMP, LiveState.RUNNING]
     calibrated_at = online.state_changes[-1][1]
     assert calibrated_at < DURATION_S - 4.0  # on the buffered start, not the whole take
-    est = Estimator(rec, method).run()  # run: calibrated on the start, as live
+    est = direct(name)  # run: calibrated on the start, as live
     assert est.calibration.report["calibrated_on_s"] == \
         online.calibration.report["calibrated_on_s"]
     T_on = _poses(poses, "online")
@@ -92,6 +106,7 @@ def test_a_sensor_that_stops_is_flagged_and_the_estimate_goes_on(rec):
     assert len(live_after) > 0
 
 
+@pytest.mark.slow  # two 12 s takes through the command line (live, then run): ~45 s
 def test_live_command_writes_what_run_writes(rec, tmp_path):
     save_recording(rec, tmp_path / "rec")
     done = subprocess.run(
@@ -124,6 +139,7 @@ def test_live_command_writes_what_run_writes(rec, tmp_path):
     assert bad.returncode == 2 and "--replay" in bad.stderr
 
 
+@pytest.mark.slow  # a 12 s take through `fgposer live` in a subprocess: ~25 s
 def test_live_sends_every_pose_over_udp(rec, tmp_path):
     """A listener on 127.0.0.1 gets the hello, every state and every online pose, each valid
     against the schema (fgposer.live.udp)."""
@@ -154,7 +170,8 @@ def test_live_sends_every_pose_over_udp(rec, tmp_path):
     assert frames == list(range(len(rec.keypoints["cam0"].t_s)))
 
 
-def test_the_camera_goes_out_and_comes_back(rec):
+@pytest.mark.xdist_group("live_direct")
+def test_the_camera_goes_out_and_comes_back(rec, direct):
     """While the camera is out the frames go on at its rate from the IMUs alone (flagged
     no_keypoints), and its frames are used again when it is back."""
     track = rec.keypoints["cam0"]
@@ -171,7 +188,7 @@ def test_the_camera_goes_out_and_comes_back(rec):
     blind = (est.t_s > 7.35) & (est.t_s < 8.5)
     assert (est.flags[blind] & Flag.NO_KEYPOINTS).all()
     assert np.isfinite(est.T_online).all()
-    direct = Estimator(rec, load_method("fixed-lag")).run()
+    direct = direct("fixed-lag")
     np.testing.assert_allclose(est.t_s, direct.t_s, atol=1e-6)  # the same frames
     back = est.t_s > 9.0  # as often without detections as the camera was all along
     np.testing.assert_array_equal(est.flags[back] & Flag.NO_KEYPOINTS,
@@ -228,9 +245,10 @@ def _push_with_clock(rec, online, clock) -> None:
     online.finish()
 
 
+@pytest.mark.xdist_group("live_direct")
 @pytest.mark.parametrize("stream, step_s, at_s", [("keypoints", 1.0, 8.0),
                                                   ("imu", -3.0, 7.0)])
-def test_a_clock_step_is_found_flagged_and_re_timed(rec, stream, step_s, at_s):
+def test_a_clock_step_is_found_flagged_and_re_timed(rec, direct, stream, step_s, at_s):
     """The camera's clock jumps 1 s ahead, or the IMU system's 3 s back (an NTP step, a
     device reset): each stream is re-timed by the step, the frame after it is flagged
     clock_step, and the poses go on as without it."""
@@ -246,7 +264,7 @@ def test_a_clock_step_is_found_flagged_and_re_timed(rec, stream, step_s, at_s):
     assert (est.flags & Flag.CLOCK_STEP).sum() >= 1
     assert np.isfinite(est.T_online).all()
     assert not (est.flags[est.t_s > at_s + 1.0] & Flag.SENSOR_MISSING).any()
-    direct = Estimator(rec, load_method("fixed-lag")).run()
+    direct = direct("fixed-lag")
     # while a jump waits to be confirmed the stream is out (a camera's frames go on at its
     # rate from the IMUs): about the same frames, and the same poses after it
     assert abs(len(est.t_s) - len(direct.t_s)) <= 1
@@ -270,6 +288,7 @@ def test_a_stray_timestamp_is_not_a_clock_step(rec):
     assert not (est.flags[est.t_s > 8.2] & Flag.SENSOR_MISSING).any()
 
 
+@pytest.mark.slow  # a 12 s take sent over UDP at 4x real time to `fgposer live`: ~40 s
 def test_samples_over_udp_give_the_poses_of_run(rec, tmp_path):
     """`fgposer live --udp-in`: the take sent as imu/keypoints JSON lines over 127.0.0.1
     (paced at 4x real time) gives the poses a replay gives."""

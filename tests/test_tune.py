@@ -8,6 +8,7 @@ from fgposer.estimator.methods import load_method
 optuna = pytest.importorskip("optuna", reason="fgposer tune needs optuna (the tune extra)")
 
 
+@pytest.mark.slow  # three Optuna trials, each a bench run of a 6 s walk: ~30 s
 def test_two_trials_write_weights_that_run_takes(tmp_path):
     from fgposer.tune import tune, write_weights
 

@@ -66,7 +66,8 @@ def test_outputs_are_checked_before_the_estimate(rec, tmp_path):
 
 def test_export_needs_overwrite_for_an_existing_file(rec, tmp_path):
     run_dir = tmp_path / "run"
-    assert fgposer("run", str(rec), "--method", "full", "--no-rrd", "-o",
+    # imu-only, the cheapest method: the test is about the export, not the estimate
+    assert fgposer("run", str(rec), "--method", "imu-only", "--no-rrd", "-o",
                    str(run_dir)).returncode == 0
     target = tmp_path / "walk.bvh"
     assert fgposer("export", str(run_dir), "--format", "bvh", "-o", str(target)).returncode == 0

@@ -39,3 +39,25 @@ def estimates():
         calibration = estimator.calibration
         out.append(estimator.run())
     return sim.recording, out
+
+
+def fgposer_in_process(*args: str, cwd=None):
+    """``python -m fgposer *args`` run in this process (``fgposer.cli.main``): its exit code,
+    stdout and stderr as ``subprocess.run`` gives them. A new interpreter costs ~5 s a command
+    here (measured: ``python -m fgposer info`` 5.8 s, most of it importing scipy.signal), and the
+    tests of user mistakes and exports run dozens; test_cli.py keeps the real subprocess."""
+    import contextlib
+    import io
+    import subprocess
+
+    from fgposer.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+            contextlib.chdir(cwd or Path.cwd()):
+        try:
+            code = main(list(args))
+        except SystemExit as stop:  # argparse's own errors: exit code 2, usage on stderr
+            code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    return subprocess.CompletedProcess(["fgposer", *args], code, out.getvalue(),
+                                       err.getvalue())

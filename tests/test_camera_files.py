@@ -3,13 +3,11 @@ one reader everywhere, and the commands chained: calibrate floor -> detect --cal
 calibrate import -> simulate --cameras."""
 
 import dataclasses
-import subprocess
-import sys
 
 import cv2
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
+from conftest import SHARED_DATA, fgposer_in_process
 from test_camera_calibration import (
     FLOOR_SQUARE_M,
     HEIGHT_PX,
@@ -72,8 +70,7 @@ def test_a_real_pose2sim_calibration_survives_our_writer(tmp_path):
 
 
 def _fgposer(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "fgposer", *args], cwd=cwd,
-                          capture_output=True, text=True)
+    return fgposer_in_process(*args, cwd=cwd)
 
 
 @pytest.mark.parametrize("dialect", ["fgposer", "pose2sim"])

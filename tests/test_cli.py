@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from conftest import fgposer_in_process
+
 
 def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "fgposer", *args], capture_output=True,
@@ -79,11 +81,14 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     assert set(doc["contact"]["paper"]) == {"precision", "recall", "true_rate", "est_rate"}
     for name in ("poses.npz", "poses_online.csv", "frames.csv", "calibration.json"):
         assert (out / name).is_file()
-    bad = run("run", str(rec), "--method", "nonsense", "-o", str(out))
+    # the refusals below run in this process (fgposer_in_process: the same main, its exit
+    # code and stderr, without a new interpreter's ~5 s); the runs above and below are real
+    bad = fgposer_in_process("run", str(rec), "--method", "nonsense", "-o", str(out))
     assert bad.returncode == 2 and "unknown method 'nonsense'" in bad.stderr
     # a second run into it is refused before any work, unless --overwrite: then it replaces
     # the first whole (fixed-lag's smoothed poses, then none again)
-    again = run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out))
+    again = fgposer_in_process("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o",
+                               str(out))
     assert again.returncode == 2 and "pass --overwrite to replace it" in again.stderr
     assert "calibrated" not in again.stderr
     done = run("run", str(rec), "--method", "fixed-lag", "--no-rrd", "-o", str(out),
@@ -103,7 +108,7 @@ def test_run_writes_poses_flags_and_metrics(tmp_path):
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("keep")
-    refused = run("run", str(rec), "--method", "full", "-o", str(mine))
+    refused = fgposer_in_process("run", str(rec), "--method", "full", "-o", str(mine))
     assert refused.returncode == 2 and "is not an fgposer run output" in refused.stderr
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
 
@@ -132,7 +137,7 @@ def test_run_writes_a_timeline_unless_asked_not_to(tmp_path):
                str(tmp_path / "c"))
     assert both.returncode == 0, both.stderr
     assert "fixed-lag" in both.stdout and (tmp_path / "c" / "timeline.rrd").is_file()
-    missing = run("view", str(tmp_path / "b"))
+    missing = fgposer_in_process("view", str(tmp_path / "b"))
     assert missing.returncode == 2 and "no timeline here" in missing.stderr
 
 

@@ -1,11 +1,10 @@
 """Exports (fgposer.export): BVH, TRC, MOT and STO, each read back."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fgposer_in_process
 
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.errors import FgposerError
@@ -237,8 +236,7 @@ def test_a_run_folder_from_before_exports_is_refused(tmp_path):
 
 
 def _fgposer(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "fgposer", *args], cwd=cwd,
-                          capture_output=True, text=True)
+    return fgposer_in_process(*args, cwd=cwd)
 
 
 def test_run_exports_and_export_command_agree(tmp_path):

@@ -6,13 +6,9 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import fgposer_in_process as fgposer
 
 from fgposer.recording import ImuStream, Recording, Subject, save_recording
-
-
-def fgposer(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "fgposer", *args], capture_output=True,
-                          text=True, **kwargs)
 
 
 def one_line_error(done, *needles):

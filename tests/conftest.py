@@ -18,10 +18,12 @@ def bvh_dir() -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def estimates():
     """A 6 s simulated walk (seed 3, one camera) and its estimates by ``full`` and
-    ``fixed-lag``, calibrated once: (recording, [estimate, estimate])."""
+    ``fixed-lag``, calibrated once: (recording, [estimate, estimate]). Session-scoped (~20 s
+    to compute; test_viz, test_viz_sinks, test_screenshot and test_contact_gate read it, none
+    changes it: they pass ``dataclasses.replace`` copies on)."""
     from fgposer.estimator.methods import load_method
     from fgposer.estimator.run import Estimator
     from fgposer.imu import load_sensor_layout

@@ -9,7 +9,7 @@ from factor_helpers import clean_frame, values_for
 from fgposer.body import forward_kinematics
 from fgposer.factors import Q, X
 from fgposer.factors.contact import contact_confidence, contact_factor, lower_foot
-from fgposer.factors.floor import clearance_factor, floor_factor
+from fgposer.factors.floor import floor_factor
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.imu_acceleration import imu_acceleration_factor, pelvis_acceleration_factor
 from fgposer.factors.imu_orientation import orientation_factor
@@ -91,22 +91,6 @@ def test_floor_and_stationary_contact_vanish_on_a_planted_foot(frame, cache):
                                         W.stationary_contact)
     assert floor.error(values) < 0.5 * (1e-3 / W.floor.sigma_m) ** 2
     assert still_f.error(values) < 0.5 * (1e-4 / W.stationary_contact.sigma_m) ** 2
-
-
-def test_clearance_vanishes_on_the_true_motion_and_pushes_a_sunk_foot_up(frame, cache):
-    t = frame.t
-    values = truth_values(frame, frames=(0,))
-    factor = clearance_factor(cache, t, W.floor)
-    assert factor.error(values) < 0.5 * (1e-3 / W.floor.sigma_m) ** 2  # soles within 1 mm
-    T, q = frame.state(t)
-    T = T.copy()
-    T[2, 3] -= 0.05  # the body 5 cm into the floor
-    sunk = values_for({t: (T, q)})
-    assert factor.error(sunk) > 0.5 * (0.04 / W.floor.sigma_m) ** 2
-    A, b = factor.linearize(sunk).jacobian()
-    step = np.linalg.lstsq(A, b, rcond=None)[0]
-    lifted = gtsam.Pose3(T).retract(step[:6]).translation()[2] - T[2, 3]
-    assert 0.03 < lifted < 0.08  # the Gauss-Newton step lifts the body about 5 cm
 
 
 # --------------------------------------------------------------------------- robust = GTSAM

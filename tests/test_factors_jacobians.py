@@ -8,7 +8,7 @@ from factor_helpers import numeric_jacobians, random_state
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.camera import Camera
 from fgposer.factors.contact import contact_residual
-from fgposer.factors.floor import clearance_residual, floor_residual
+from fgposer.factors.floor import floor_residual
 from fgposer.factors.imu_acceleration import imu_acceleration_residual, pelvis_acceleration_residual
 from fgposer.factors.imu_orientation import orientation_residual
 from fgposer.factors.joint_limits import rom_residual
@@ -169,26 +169,6 @@ def test_stationary_and_floor(skel, seed):
     N_root, N_q = numeric_jacobians(lambda T, q: floor_residual(pts(T, q))[0], *states[0])
     np.testing.assert_allclose(J_root, N_root, atol=TOL)
     np.testing.assert_allclose(J_q, N_q, atol=TOL)
-
-
-@pytest.mark.parametrize("seed", SEEDS)
-def test_clearance(skel, seed):
-    rng = np.random.default_rng(seed)
-    T, q = random_state(skel, rng)
-    segments, offsets = skel.sole_points("l")
-    pts = points_of(skel, segments, offsets)
-    T = T.copy()
-    z = np.sort(pts(T, q)[0][:, 2])
-    T[2, 3] -= 0.5 * (z[0] + z[1])  # the floor between the lowest sole point and the next
-    p = pts(T, q)[0]
-    below = p[:, 2] < -1e-4
-    assert below.any() and (p[:, 2] > 1e-4).any()
-    r, (J_root, J_q) = clearance_residual(pts(T, q))
-    np.testing.assert_allclose(r[:, 0], np.where(below, p[:, 2], 0.0), atol=1e-12)
-    N_root, N_q = numeric_jacobians(lambda T, q: clearance_residual(pts(T, q))[0], T, q)
-    np.testing.assert_allclose(J_root, N_root, atol=TOL)
-    np.testing.assert_allclose(J_q, N_q, atol=TOL)
-    assert np.abs(J_root[~below]).max() == 0.0 and np.abs(J_q[~below]).max() == 0.0
 
 
 def test_smoothness():

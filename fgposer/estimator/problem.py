@@ -4,6 +4,7 @@ what the previous estimate says (biweights, the lower foot, the contact points).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -170,6 +171,7 @@ def foot_stillness(meas: Measurements, f: int, dt_s: float,
     return out
 
 
+@lru_cache(maxsize=8)  # per skeleton (hashed by identity), asked for every frame
 def shank_to_ankle(skeleton) -> dict[str, np.ndarray]:
     """side -> the nominal shank sensor's place to the ankle (3,) m, shank frame
     (:func:`fgposer.imu.sensor_position`)."""

@@ -1144,8 +1144,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "from the camera or the arms' swing")
     run.add_argument("--heading-axis", metavar="AXIS",
                      help="the reference sensor's axis that points forward, e.g. -z (like "
-                          "OpenSense's base_heading_axis); default the recording's, else the "
-                          "direction of the first steps of walking")
+                          "OpenSense's base_heading_axis); default the recording's. With a "
+                          "camera, the motion it sees after the hold decides the heading "
+                          "and this axis is checked against it; without one, this axis, "
+                          "else the first steps of walking, else the layout's convention "
+                          "(the choice is printed and kept in calibration.json)")
     run.add_argument("-o", "--output", required=True, metavar="OUT")
     run.add_argument("--overwrite", action="store_true",
                      help="replace an earlier run output at OUT (whole)")

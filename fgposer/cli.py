@@ -1325,8 +1325,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "data)")
     imp.add_argument("--heading-axis", metavar="AXIS",
                      help="the reference (pelvis) sensor's axis that points forward, e.g. "
-                          "-z (like OpenSense's base_heading_axis; default: from the first "
-                          "steps of walking)")
+                          "-z (like OpenSense's base_heading_axis), kept in the recording; "
+                          "without it run takes the heading from the camera, else from "
+                          "walking, else from the layout's convention")
     imp.add_argument("--reference", metavar="SENSOR",
                      help="the sensor that carries the heading (default the pelvis one)")
     imp.add_argument("--clock-offset-ms", type=float, metavar="MS",

@@ -18,6 +18,10 @@ from fgposer.estimator.health import (
 )
 from fgposer.geometry import exp_so3, rotation_z
 
+# one worker runs this module (--dist loadgroup): its module fixture (the healthy take and its run)
+# is computed once, not once a worker
+pytestmark = pytest.mark.xdist_group("test_health")
+
 
 @pytest.fixture(scope="module")
 def take():

@@ -18,6 +18,12 @@ OPENSENSE = SHARED_DATA / "opensense"
 WINDOW_S = (7.25, 15.0)
 
 
+# one worker runs this module (--dist loadgroup): its module fixture (the import and the
+# imu-only run of the real take)
+# is computed once, not once a worker
+pytestmark = pytest.mark.xdist_group("test_real_opensense")
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     if not (OPENSENSE / "IMUData").is_dir():

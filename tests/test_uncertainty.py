@@ -108,6 +108,12 @@ def _short(walk, n: int):
                     seed=4).recording
 
 
+# one worker runs this module (--dist loadgroup): its module fixture (the take and its
+# fixed-lag runs with covariances)
+# is computed once, not once a worker
+pytestmark = pytest.mark.xdist_group("test_uncertainty")
+
+
 @pytest.fixture(scope="module")
 def take():
     """The first 4.5 s of a walk (seed 4), the same with the camera blind for 0.8 s, and the

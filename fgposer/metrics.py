@@ -19,7 +19,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.body.kinematics import lowest_point
@@ -216,6 +215,7 @@ def contacts_from_truth(
     fit over ``CONTACT_SPEED_WINDOW_S``; central differences below 5 frames). The defaults
     (3 cm, 0.5 m/s) are explained at :data:`CONTACT_HEIGHT_M`.
     """
+    from scipy.signal import savgol_filter  # here: importing scipy.signal costs ~3.6 s
     rate_hz = _check_rate(rate_hz)
     sole = _check_frames(sole_points_world, (None, 3), "sole_points_world")
     if len(sole) < 2:

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import convolve1d
-from scipy.signal import lfilter
 
 from fgposer.config import (
     ConfigTable,
@@ -141,6 +140,7 @@ def ar1_unit_noise(white: np.ndarray, tau_samples: float, axis: int) -> np.ndarr
     """A stationary AR(1) process of unit variance from standard normal draws ``white``:
     x[0] = w[0], x[t] = rho x[t-1] + sqrt(1 - rho²) w[t] along ``axis``, rho = exp(-1/tau)
     (tau in samples; 0 returns the draws unchanged). Its autocorrelation is rho^L."""
+    from scipy.signal import lfilter  # here: importing scipy.signal costs ~3.6 s
     if tau_samples <= 0:
         return white
     rho = np.exp(-1.0 / tau_samples)

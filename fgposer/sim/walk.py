@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, filtfilt
 
 from fgposer.body import Skeleton, forward_kinematics
 from fgposer.body.kinematics import lowest_point
@@ -413,6 +412,8 @@ def make_walk(params: WalkParams | None = None, skeleton: Skeleton | None = None
     # The lowest point switches from heel to ball to toe with a kink in the root's velocity;
     # low-pass the root path as biomechanics does with marker data (4th-order zero-lag
     # Butterworth at 6 Hz, Winter 2009 ch. 3) and let the foot lock absorb the millimetres.
+    from scipy.signal import butter, filtfilt  # here: importing scipy.signal costs ~3.6 s
+
     b, a = butter(4, ROOT_CUTOFF_HZ / (0.5 * p.rate_hz))
     T[:, :3, 3] = filtfilt(b, a, T[:, :3, 3], axis=0, padtype="even")
     q = _lock_feet(skel, T, q, p.rate_hz)

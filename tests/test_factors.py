@@ -8,22 +8,22 @@ from factor_helpers import clean_frame, values_for
 
 from fgposer.body import forward_kinematics
 from fgposer.factors import Q, X
-from fgposer.factors.contact import contact_confidence, contact_factor, lower_foot
+from fgposer.factors.contact import (
+    ContactWeights,
+    contact_confidence,
+    contact_factor,
+    lower_foot,
+)
 from fgposer.factors.floor import floor_factor
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.imu_acceleration import imu_acceleration_factor, pelvis_acceleration_factor
 from fgposer.factors.imu_orientation import orientation_factor
-from fgposer.factors.joint_limits import rom_factor
-from fgposer.factors.keypoints import adaptive_biweight, keypoint_factor
+from fgposer.factors.joint_limits import RomWeights, rom_factor
+from fgposer.factors.keypoints import KeypointWeights, adaptive_biweight, keypoint_factor
 from fgposer.factors.robust import cauchy_k, cauchy_sigma
 from fgposer.factors.smoothness import smoothness_factor
 from fgposer.factors.stationary_contact import stationary_contact_factor
-from fgposer.factors.weights import (
-    ContactWeights,
-    KeypointWeights,
-    RomWeights,
-    load_factor_weights,
-)
+from fgposer.factors.weights import load_factor_weights
 from fgposer.geometry import exp_so3
 
 W = load_factor_weights()
@@ -305,8 +305,7 @@ def test_smoothness_factor_on_a_constant_velocity_is_zero():
 
 
 def test_anchor_holds_a_sole_point_at_its_target(frame, cache):
-    from fgposer.factors.anchor import anchor_factor
-    from fgposer.factors.weights import AnchorWeights
+    from fgposer.factors.anchor import AnchorWeights, anchor_factor
 
     t, skel = frame.t, frame.motion.skeleton
     segments, offsets = skel.sole_points("l")

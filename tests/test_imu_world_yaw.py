@@ -11,10 +11,13 @@ from fgposer.body import Skeleton
 from fgposer.estimator.poses import pelvis_bone_rotations
 from fgposer.factors import Q, X, Y
 from fgposer.factors.frame import FrameCache
-from fgposer.factors.imu_acceleration import imu_acceleration_factor, pelvis_acceleration_factor
-from fgposer.factors.imu_orientation import orientation_factor
+from fgposer.factors.imu_acceleration import (
+    ImuAccelerationWeights,
+    imu_acceleration_factor,
+    pelvis_acceleration_factor,
+)
+from fgposer.factors.imu_orientation import OrientationWeights, orientation_factor
 from fgposer.factors.imu_world_yaw import corrected_acceleration, corrected_orientations
-from fgposer.factors.weights import ImuAccelerationWeights, OrientationWeights
 from fgposer.geometry import exp_so3, rotation_z
 
 STEP = 1e-6

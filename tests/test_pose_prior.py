@@ -12,8 +12,7 @@ from fgposer.body import Skeleton
 from fgposer.body.pose_prior import PosePrior, load_pose_prior, pose_prior_residual
 from fgposer.errors import FgposerError
 from fgposer.factors import Q
-from fgposer.factors.pose_prior import pose_prior_factor
-from fgposer.factors.weights import PosePriorWeights
+from fgposer.factors.pose_prior import PosePriorWeights, pose_prior_factor
 
 ROOT = Path(__file__).resolve().parents[1]
 

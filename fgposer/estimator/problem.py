@@ -3,21 +3,20 @@ what the previous estimate says (biweights, the lower foot, the contact points).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from fgposer.body import LAYOUTS, Pose
 from fgposer.camera import Camera
-from fgposer.estimator.flags import FLAG_NAMES, Flag
 from fgposer.estimator.measurements import Measurements
 from fgposer.estimator.methods import MethodConfig
 from fgposer.factors import registry
 from fgposer.factors.contact import contact_confidence, lower_foot
 from fgposer.factors.frame import FrameCache
 from fgposer.factors.keypoints import adaptive_biweight
-from fgposer.factors.term import FrameContext
+from fgposer.factors.term import FrameContext, Previous
+from fgposer.flags import FLAG_NAMES, Flag
 from fgposer.geometry import angle_between, log_so3
 from fgposer.imu import sensor_position
 
@@ -29,25 +28,6 @@ REACQUIRE_FRACTION = 0.3  # take the detections back when fewer than this pass t
 NO_KEYPOINTS, SENSOR_MISSING, NO_CONTACT = Flag.NO_KEYPOINTS, Flag.SENSOR_MISSING, Flag.NO_CONTACT
 RESTARTED, REACQUIRED = Flag.RESTARTED, Flag.REACQUIRED
 __all__ = ["FLAG_NAMES", "Flag", "Previous", "frame_factors", "previous_from_pose"]
-
-
-@dataclass(frozen=True, eq=False)
-class Previous:
-    """What the last estimate (frame f-1) tells frame f."""
-
-    pose: Pose
-    uv_px: dict[str, np.ndarray]  # camera -> (K, 2) the layout's points projected
-    lowest_z: dict[str, float]  # side -> lowest sole point height, m
-    lowest_point: dict[str, tuple[int, np.ndarray, np.ndarray]]  # side -> (segment,
-    # offset (3,), world position (3,)) of the foot's lowest sole point
-    q: np.ndarray | None = None  # (D,) frame f-1's joint angles
-
-    def down_points(self, feet: dict[str, float]):
-        """(segments (n,), offsets (n, 3) m, confidences (n,)) of the lowest sole points of
-        the feet that are down (side -> how still)."""
-        return (np.array([self.lowest_point[s][0] for s in feet]),
-                np.array([self.lowest_point[s][1] for s in feet]),
-                np.array(list(feet.values())))
 
 
 def previous_from_pose(pose: Pose, cameras: dict[str, Camera],

@@ -14,14 +14,15 @@ from fgposer.body import Skeleton, forward_kinematics
 from fgposer.estimator.backends import Backend, FixedLag, FrameSolution, PerFrame, Poses
 from fgposer.estimator.calibration import Calibration
 from fgposer.estimator.clock_steps import find_clock_steps, retime
-from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import Measurements, build_measurements
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.poses import pose_angles
-from fgposer.estimator.problem import Previous, frame_factors, previous_from_pose
+from fgposer.estimator.problem import frame_factors, previous_from_pose
 from fgposer.estimator.startup import calibrate_causal
 from fgposer.factors import registry
 from fgposer.factors.frame import FrameCache
+from fgposer.factors.term import Previous
+from fgposer.flags import Flag
 from fgposer.geometry import angle_between
 from fgposer.recording import Recording
 from fgposer.timing import sample_period
@@ -79,7 +80,7 @@ class Estimate:
         method: the method's name; t_s (F,) frame times (camera clock).
         T_online, q_online: (F, 4, 4), (F, D) the estimate of each frame when it arrived.
         T_smoothed, q_smoothed: the same after the window (fixed-lag only, else None).
-        flags: (F,) int bit field of ``fgposer.estimator.flags.Flag``: NO_KEYPOINTS,
+        flags: (F,) int bit field of ``fgposer.flags.Flag``: NO_KEYPOINTS,
             SENSOR_MISSING, NO_CONTACT, RESTARTED, REACQUIRED.
         costs: term -> (F,) cost of that term at the online estimate.
         solve_ms: (F,) wall time to build and solve each frame's graph, ms.

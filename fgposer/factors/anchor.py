@@ -8,6 +8,8 @@ previous estimate, so the per-frame solver can use it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -15,7 +17,15 @@ from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import robust_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import AnchorWeights
+
+
+@dataclass(frozen=True)
+class AnchorWeights:
+    """IMU-only reference: the contact foot's sole point held at the previous estimate."""
+
+    enabled: bool = False
+    sigma_m: float = 0.005
+    cauchy_k: float = 3.0
 
 
 def anchor_residual(points, target_world: np.ndarray):

@@ -10,6 +10,8 @@ previous solution, so the factor stays smooth), Cauchy per foot.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -18,7 +20,19 @@ from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.robust import cauchy_k, robust_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import ContactWeights
+
+
+@dataclass(frozen=True)
+class ContactWeights:
+    """E_G (Eq. 9): lambda * sum_g log(1 + c_g w_g delta_g |p_ankle - P_g|^2 / scale^2), with
+    c_g = min(1, beta_G / (|a_g| + eps)) from the foot IMU's gravity-free acceleration."""
+
+    enabled: bool = True
+    lam: float = 5e-3
+    scale_m: float = 0.01
+    beta_g_m_s2: float = 5.0
+    epsilon_m_s2: float = 1e-6
+    min_ray_angle_deg: float = 2.0  # rays closer to horizontal than this are dropped
 
 
 def contact_confidence(acc_free_m_s2: np.ndarray, beta_g_m_s2: float,

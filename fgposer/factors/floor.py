@@ -3,6 +3,8 @@ Residual p_k,z (N,) m, weighted by the contact confidence, Cauchy."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -10,7 +12,15 @@ from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import robust_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import FloorWeights
+
+
+@dataclass(frozen=True)
+class FloorWeights:
+    """A sole point in contact is at z = 0 (sigma), Cauchy."""
+
+    enabled: bool = True
+    sigma_m: float = 0.01
+    cauchy_k: float = 3.0
 
 
 def floor_residual(points):

@@ -10,6 +10,8 @@ on the pelvis the sensor moves rigidly with the root, p = t + R o, so its factor
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -18,8 +20,26 @@ from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.imu_world_yaw import corrected_acceleration, uses_yaw
 from fgposer.factors.robust import robust_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import ImuAccelerationWeights
 from fgposer.geometry import hat
+
+ACCELERATION_SENSORS = ("pelvis", "trunk", "all")
+
+
+@dataclass(frozen=True)
+class ImuAccelerationWeights:
+    """Sensor position second difference = R_world_sensor f + g, Cauchy per sensor."""
+
+    enabled: bool = True
+    sigma_m_s2: float = 2.0
+    cauchy_k: float = 2.0
+    # which sensors' accelerations enter: "pelvis" (the root alone: a factor on three root
+    # poses, no forward kinematics), "trunk" (pelvis and spine) or "all"
+    sensors: str = "trunk"
+
+    def __post_init__(self) -> None:
+        if self.sensors not in ACCELERATION_SENSORS:
+            raise ValueError(f"sensors: expected one of {', '.join(ACCELERATION_SENSORS)}, "
+                             f"got {self.sensors!r}")
 
 
 def imu_acceleration_residual(points_prev, points, points_next, acc_world_m_s2: np.ndarray,

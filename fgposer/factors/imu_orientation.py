@@ -8,17 +8,26 @@ Weighted lambda |r|^2, i.e. sigma = 1 / sqrt(2 lambda).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
 from fgposer.body import Pose
-from fgposer.estimator.flags import Flag
 from fgposer.factors import Q, X, Y
 from fgposer.factors.frame import FrameCache, custom_factor, root_and_q
 from fgposer.factors.imu_world_yaw import corrected_orientations, uses_yaw
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import OrientationWeights
+from fgposer.flags import Flag
 from fgposer.geometry import hat, matrix_to_quat_wxyz
+
+
+@dataclass(frozen=True)
+class OrientationWeights:
+    """E_O (Eq. 3): lambda * sum_i |R_meas_i - R_i|_F^2 (no robust loss, as in the paper)."""
+
+    enabled: bool = True
+    lam: float = 1.0
 
 
 def _half_angle_vector(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

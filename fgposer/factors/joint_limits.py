@@ -7,6 +7,8 @@ derivative are 0.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -14,7 +16,15 @@ from fgposer.factors import Q
 from fgposer.factors.frame import custom_factor
 from fgposer.factors.robust import cauchy_k, cauchy_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import RomWeights
+
+
+@dataclass(frozen=True)
+class RomWeights:
+    """E_ROM (Eqs. 4-5): lambda * sum_dof log(1 + (violation / scale)^2)."""
+
+    enabled: bool = True
+    lam: float = 0.01
+    scale_deg: float = 1.0
 
 
 def rom_residual(q: np.ndarray, rom_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -7,16 +7,31 @@ with a_k = w_k c_k / scale^2: c_k the detector's confidence, w_k the adaptive bi
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
 from fgposer.camera import MIN_DEPTH, Camera
-from fgposer.estimator.flags import Flag
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.robust import cauchy_k, robust_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import KeypointWeights
+from fgposer.flags import Flag
+
+
+@dataclass(frozen=True)
+class KeypointWeights:
+    """E_P (Eqs. 6-8): lambda * sum_k log(1 + w_k c_k |uv_meas - uv|^2 / scale^2), and the
+    adaptive biweight w_k = exp(-d^2 / (2 s^2 kappa^2)) if d < beta s kappa else 0."""
+
+    enabled: bool = True
+    lam: float = 5e-4
+    scale_px: float = 1.0
+    adaptive: bool = True  # False: w_k = 1 (the paper's F(full, w_p = 1))
+    biweight_s_px: float = 140.0
+    biweight_beta: float = 2.0
+    min_conf: float = 0.05  # detections below this confidence are dropped
 
 
 def adaptive_biweight(uv_meas_px: np.ndarray, uv_prev_px: np.ndarray, kappa: np.ndarray,

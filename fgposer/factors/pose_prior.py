@@ -13,7 +13,9 @@ and a prior there only pulls it off its sensors.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -21,7 +23,24 @@ import numpy as np
 from fgposer.body.pose_prior import PosePrior, load_pose_prior, pose_prior_residual
 from fgposer.factors import Q
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import PosePriorWeights
+
+
+@dataclass(frozen=True)
+class PosePriorWeights:
+    """lam/2 |U_k^T (q - mu_k) / scale|^2, the mixture's most likely component k (see
+    fgposer.body.pose_prior); ``file`` a prior file, empty for the shipped one."""
+
+    enabled: bool = False
+    lam: float = 1.0
+    scale: float = 1.0
+    file: str = ""
+
+    def __post_init__(self) -> None:
+        if self.file and not Path(self.file).is_file():
+            raise ValueError(f"file: no pose prior file {self.file!r} (expected a .npz "
+                             f"written by tools/fit_pose_prior.py, or \"\" for the shipped one)")
+        if self.scale <= 0:
+            raise ValueError(f"scale: expected a factor > 0, got {self.scale}")
 
 
 def pose_prior_factor(t: int, prior: PosePrior, k: int, weights: PosePriorWeights,

@@ -5,12 +5,21 @@ Residual: (q[t+1] - 2 q[t] + q[t-1]) / dt^2 (rad/s^2), Gaussian with sigma per D
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
 from fgposer.factors import Q
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import SmoothnessWeights
+
+
+@dataclass(frozen=True)
+class SmoothnessWeights:
+    """Joint-angle second difference (q[t+1] - 2 q[t] + q[t-1]) / dt^2 ~ N(0, sigma^2)."""
+
+    enabled: bool = True
+    sigma_rad_s2: float = 400.0
 
 
 def smoothness_residual(q_prev: np.ndarray, q: np.ndarray, q_next: np.ndarray, dt_s: float):

@@ -3,6 +3,8 @@ slide. Residual p_k[t] - p_k[t-1] (N, 3) m, weighted by the contact confidence, 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -10,7 +12,15 @@ from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import robust_rows
 from fgposer.factors.term import FrameContext, Term, one
-from fgposer.factors.weights import StationaryContactWeights
+
+
+@dataclass(frozen=True)
+class StationaryContactWeights:
+    """A sole point in contact does not move between frames (sigma per frame), Cauchy."""
+
+    enabled: bool = True
+    sigma_m: float = 0.003
+    cauchy_k: float = 3.0
 
 
 def stationary_residual(points_prev, points):

@@ -13,16 +13,71 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # the estimator's types, for reading only: factors do not import it
+if TYPE_CHECKING:  # for the annotations only
+    from fgposer.body import Pose
     from fgposer.camera import Camera
-    from fgposer.estimator.measurements import Measurements
-    from fgposer.estimator.methods import MethodConfig
-    from fgposer.estimator.problem import Previous
     from fgposer.factors.frame import FrameCache
+
+
+class FrameMeasurements(Protocol):
+    """What the terms read of the recording's per-frame measurements (F frames, N IMUs;
+    ``fgposer.estimator.measurements.Measurements`` is one, and its docstring says what each
+    holds). A protocol, so that the factors do not import the estimator."""
+
+    @property
+    def imu_segments(self) -> np.ndarray: ...  # (N,) joint index of each IMU's bone
+    @property
+    def imu_offsets(self) -> np.ndarray: ...  # (N, 3) m
+    @property
+    def segment_names(self) -> tuple[str, ...]: ...  # (N,)
+    @property
+    def R_world_bone(self) -> np.ndarray: ...  # (F, N, 3, 3), NaN where missing
+    @property
+    def acc_world(self) -> np.ndarray: ...  # (F, N, 3) m/s^2, gravity removed
+    @property
+    def keypoints(self) -> dict[str, tuple[np.ndarray, np.ndarray]]: ...  # camera -> uv, conf
+    @property
+    def layout(self) -> dict[str, str]: ...  # camera -> keypoint layout name
+    @property
+    def R_world_bone_hold(self) -> np.ndarray | None: ...  # (N, 3, 3) or None
+
+
+class FrameMethod(Protocol):
+    """What the terms read of the method (``fgposer.estimator.methods.MethodConfig`` is one):
+    its weights (``weights.<term>``, a ``fgposer.factors.weights.FactorWeights``), whether it
+    has a window, the window's length and the IMU world's heading correction."""
+
+    @property
+    def weights(self) -> Any: ...
+    @property
+    def temporal(self) -> bool: ...
+    @property
+    def lag(self) -> int: ...  # frames
+    @property
+    def imu_world_yaw_sigma_deg(self) -> float: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Previous:
+    """What the last estimate (frame f-1) tells frame f."""
+
+    pose: Pose
+    uv_px: dict[str, np.ndarray]  # camera -> (K, 2) the layout's points projected
+    lowest_z: dict[str, float]  # side -> lowest sole point height, m
+    lowest_point: dict[str, tuple[int, np.ndarray, np.ndarray]]  # side -> (segment,
+    # offset (3,), world position (3,)) of the foot's lowest sole point
+    q: np.ndarray | None = None  # (D,) frame f-1's joint angles
+
+    def down_points(self, feet: dict[str, float]):
+        """(segments (n,), offsets (n, 3) m, confidences (n,)) of the lowest sole points of
+        the feet that are down (side -> how still)."""
+        return (np.array([self.lowest_point[s][0] for s in feet]),
+                np.array([self.lowest_point[s][1] for s in feet]),
+                np.array(list(feet.values())))
 
 
 @dataclass(eq=False)
@@ -40,14 +95,14 @@ class FrameContext:
         lower_foot: side -> delta_g, 1 for the lower foot.
         biweights: camera -> (K,) the adaptive biweights of its detections (Eq. 7).
         feet_down: side -> how still the feet that are down are, in (0, 1] (absent: not down).
-        flags: the frame's flags so far (``fgposer.estimator.flags.Flag``); terms add theirs.
+        flags: the frame's flags so far (``fgposer.flags.Flag``); terms add theirs.
         diagnostics: what the timeline shows of the frame (None when nobody asked).
     """
 
     f: int
     cache: FrameCache
-    meas: Measurements
-    method: MethodConfig
+    meas: FrameMeasurements
+    method: FrameMethod
     cameras: dict[str, Camera]
     prev: Previous
     window_start: int

@@ -145,6 +145,7 @@ def test_user_mistakes_bugs_and_interrupts_are_told_apart(monkeypatch, capsys):
     """FgposerError: one line, exit 2; any other exception is a bug: its traceback and a
     request for a report, exit 1; Ctrl-C: one line, exit 130; a closed pipe: quiet."""
     from fgposer import cli
+    from fgposer.cli import info
     from fgposer.errors import FgposerError
 
     def failing(exc):
@@ -157,7 +158,7 @@ def test_user_mistakes_bugs_and_interrupts_are_told_apart(monkeypatch, capsys):
              (ZeroDivisionError("a bug"), 1, "this is a bug in fgposer"),
              (KeyboardInterrupt(), 130, "interrupted")]
     for exc, code, needle in cases:
-        monkeypatch.setattr(cli, "_cmd_info", failing(exc))
+        monkeypatch.setattr(info, "run", failing(exc))
         assert cli.main(["info"]) == code
         err = capsys.readouterr().err
         assert needle in err, err
@@ -175,10 +176,11 @@ def test_info_piped_to_head_is_not_an_error():
 def test_fgposer_warnings_are_one_line_and_others_are_left_alone(capsys):
     import warnings
 
-    from fgposer import cli, viz
+    from fgposer import viz
+    from fgposer.cli.common import one_line_warning
 
     calls = []
-    show = cli._one_line_warning("run", lambda *a: calls.append(a))
+    show = one_line_warning("run", lambda *a: calls.append(a))
     show(RuntimeWarning("camera cam0: its video x.mp4 is not there"), RuntimeWarning,
          viz.__file__, 1)
     assert capsys.readouterr().err == ("fgposer run: warning: camera cam0: its video x.mp4 is "

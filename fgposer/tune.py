@@ -22,21 +22,8 @@ import numpy as np
 import tomli_w
 
 from fgposer.bench import Sequence, run_sequence
+from fgposer.factors import registry
 
-# (table, key, low, high): searched log-uniformly, around the paper's values
-SEARCH_SPACE = (
-    ("rom", "lam", 1e-3, 1e-1),
-    ("keypoints", "lam", 5e-5, 5e-3),
-    ("contact", "lam", 5e-4, 5e-2),
-    ("keypoints", "biweight_s_px", 40.0, 400.0),
-)
-# the window's own terms, searched too for a method with a window
-WINDOW_SPACE = (
-    ("smoothness", "sigma_rad_s2", 100.0, 2000.0),
-    ("imu_acceleration", "sigma_m_s2", 0.5, 8.0),
-    ("stationary_contact", "sigma_m", 0.001, 0.02),
-    ("pose_prior", "lam", 1e-3, 1e-1),
-)
 TUNING_CLIPS = ("walk_cmu07_01", "slow_walk_cmu07_05", "brisk_walk_cmu07_12",
                 "dance_sideways_steps_pirouette_cmu05_11", "dance_small_jetes_pirouette_cmu05_13",
                 "dance_glissade_devant_glissade_derriere_cmu05_10")
@@ -59,10 +46,17 @@ def tuning_split(quick: bool = False, data_dir: str | Path = "../shared/data") -
 
 
 def search_space(method: str) -> tuple[tuple[str, str, float, float], ...]:
-    """The weights searched for ``method``: the paper's, and the window's for a window."""
+    """The weights searched for ``method``, (term, key, low, high) each, searched
+    log-uniformly: what each term of the registry says it tunes (``Term.tuned``: the paper's
+    lambdas, around its values), and the window's terms' too for a method with a window. The
+    paper's weights come first, then the window's, each in the registry's order."""
     from fgposer.estimator.methods import load_method
 
-    return SEARCH_SPACE + (WINDOW_SPACE if load_method(method).temporal else ())
+    temporal = load_method(method).temporal
+    tuned = [(term.name, t) for term in registry.terms() for t in term.tuned]
+    return tuple((name, t.key, t.low, t.high)
+                 for window in (False, True) if temporal or not window
+                 for name, t in tuned if t.window == window)
 
 
 def _weights_doc(params: dict[str, float]) -> dict:

@@ -19,7 +19,7 @@ from fgposer.body.keypoints import LAYOUTS
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.robust import cauchy_k, robust_rows
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 
 
 @dataclass(frozen=True)
@@ -140,4 +140,6 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("contact", ContactWeights, _build,
-            "E_G: the lower foot's ankle on its ray's cut with the floor (Eq. 9)")
+            "E_G: the lower foot's ankle on its ray's cut with the floor (Eq. 9)",
+            # tuned around the paper's lambda_G = 5e-3 (its Sec. 4.2), a decade either side
+            tuned=(Tuned("lam", 5e-4, 5e-2),))

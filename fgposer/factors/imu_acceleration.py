@@ -19,7 +19,7 @@ from fgposer.factors import Q, X, Y
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.imu_world_yaw import corrected_acceleration, uses_yaw
 from fgposer.factors.robust import robust_rows
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 from fgposer.geometry import hat
 
 ACCELERATION_SENSORS = ("pelvis", "trunk", "all")
@@ -181,4 +181,5 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("imu_acceleration", ImuAccelerationWeights, _build,
-            "the window's sensor accelerations against their positions' second differences")
+            "the window's sensor accelerations against their positions' second differences",
+            tuned=(Tuned("sigma_m_s2", 0.5, 8.0, window=True),))

@@ -15,7 +15,7 @@ import numpy as np
 from fgposer.factors import Q
 from fgposer.factors.frame import custom_factor
 from fgposer.factors.robust import cauchy_k, cauchy_rows
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 
 
 @dataclass(frozen=True)
@@ -63,4 +63,6 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("rom", RomWeights, _build, "E_ROM: joint angles within their range of motion "
-            "(Eqs. 4-5)")
+            "(Eqs. 4-5)",
+            # tuned around the paper's lambda_ROM = 0.01 (its Sec. 4.2), a decade either side
+            tuned=(Tuned("lam", 1e-3, 1e-1),))

@@ -16,7 +16,7 @@ from fgposer.camera import MIN_DEPTH, Camera
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, custom_factor
 from fgposer.factors.robust import cauchy_k, robust_rows
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 from fgposer.flags import Flag
 
 
@@ -125,4 +125,7 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("keypoints", KeypointWeights, _build,
-            "E_P: 2D keypoints, Cauchy, adaptive biweights (Eqs. 6-8)")
+            "E_P: 2D keypoints, Cauchy, adaptive biweights (Eqs. 6-8)",
+            # tuned around the paper's lambda_P = 5e-4 (its Sec. 4.2), a decade either side,
+            # and the biweight's s around its 140 px
+            tuned=(Tuned("lam", 5e-5, 5e-3), Tuned("biweight_s_px", 40.0, 400.0)))

@@ -22,7 +22,7 @@ import numpy as np
 
 from fgposer.body.pose_prior import PosePrior, load_pose_prior, pose_prior_residual
 from fgposer.factors import Q
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 
 
 @dataclass(frozen=True)
@@ -96,4 +96,5 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("pose_prior", PosePriorWeights, _build,
-            "a Gaussian-mixture prior over the joint angles, fitted on real motion")
+            "a Gaussian-mixture prior over the joint angles, fitted on real motion",
+            tuned=(Tuned("lam", 1e-3, 1e-1, window=True),))

@@ -1,9 +1,10 @@
 """The cost terms, in order: the one list everything that enumerates terms reads.
 
 The order is the order of the factors in each frame's graph, of the cost columns in
-``frames.csv`` and of the plots in the timeline. To add a term, write its module with a
-``TERM`` (``fgposer.factors.term``), give it a weights dataclass, and add it here
-(``docs/extending.md``).
+``frames.csv``, of the plots in the timeline (and their colours) and of the weights
+``fgposer tune`` searches. To add a term, write its module, with its weights dataclass and a
+``TERM`` (``fgposer.factors.term``), and add it here (``docs/extending.md``). Read the terms
+through :func:`terms` and :func:`names` (at call time: a plug-in may extend ``TERMS``).
 """
 
 from __future__ import annotations
@@ -34,7 +35,6 @@ TERMS: tuple[Term, ...] = (
     floor.TERM,
     anchor.TERM,
 )
-TERM_NAMES: tuple[str, ...] = tuple(term.name for term in TERMS)
 
 
 def terms() -> tuple[Term, ...]:

@@ -11,7 +11,7 @@ import gtsam
 import numpy as np
 
 from fgposer.factors import Q
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 
 
 @dataclass(frozen=True)
@@ -57,4 +57,5 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("smoothness", SmoothnessWeights, _build,
-            "the window's joint-angle second differences")
+            "the window's joint-angle second differences",
+            tuned=(Tuned("sigma_rad_s2", 100.0, 2000.0, window=True),))

@@ -11,7 +11,7 @@ import numpy as np
 from fgposer.factors import Q, X
 from fgposer.factors.frame import FrameCache, confident_points, custom_factor
 from fgposer.factors.robust import robust_rows
-from fgposer.factors.term import FrameContext, Term, one
+from fgposer.factors.term import FrameContext, Term, Tuned, one
 
 
 @dataclass(frozen=True)
@@ -64,4 +64,5 @@ def _build(ctx: FrameContext) -> list:
 
 
 TERM = Term("stationary_contact", StationaryContactWeights, _build,
-            "the window's planted sole points do not slide")
+            "the window's planted sole points do not slide",
+            tuned=(Tuned("sigma_m", 0.001, 0.02, window=True),))

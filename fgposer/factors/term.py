@@ -12,7 +12,7 @@ its factors (none when it is switched off or does not apply to this frame); when
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -129,6 +129,17 @@ class FrameContext:
 
 
 @dataclass(frozen=True)
+class Tuned:
+    """One weight that ``fgposer tune`` searches, log-uniformly in [low, high]
+    (``fgposer.tune.search_space``)."""
+
+    key: str  # a field of the term's weights dataclass
+    low: float
+    high: float
+    window: bool = False  # searched only for a method with a window
+
+
+@dataclass(frozen=True)
 class Term:
     """One cost term.
 
@@ -138,12 +149,24 @@ class Term:
         weights: its weights dataclass (fields with defaults; ``enabled`` switches it).
         build: ``build(ctx) -> list`` of GTSAM factors for frame ``ctx.f`` (empty when off).
         summary: one line for the docs and ``fgposer info``.
+        tuned: the weights ``fgposer tune`` searches (none: the term is not tuned).
     """
 
     name: str
     weights: type
     build: Callable[[FrameContext], list[Any]]
     summary: str = ""
+    tuned: tuple[Tuned, ...] = ()
+
+    def __post_init__(self) -> None:
+        keys = {f.name for f in fields(self.weights)}
+        for t in self.tuned:
+            if t.key not in keys:
+                raise ValueError(f"term {self.name}: tuned key {t.key!r} is no field of "
+                                 f"{self.weights.__name__} ({', '.join(sorted(keys))})")
+            if not 0 < t.low < t.high:
+                raise ValueError(f"term {self.name}: tuned {t.key} range [{t.low}, {t.high}] "
+                                 f"must have 0 < low < high (it is searched log-uniformly)")
 
 
 def one(factor) -> list:

@@ -31,6 +31,7 @@ writes a whole take; :class:`TimelineStream` writes one frame at a time (the liv
 
 from __future__ import annotations
 
+import colorsys
 import os
 import socket
 import subprocess
@@ -61,9 +62,15 @@ from fgposer.recording import KeypointTrack, Recording
 COLORS = {"truth": (150, 150, 150), "imu-only": (0, 158, 115), "no-contact": (230, 159, 0),
           "full-w1": (204, 121, 167), "full": (213, 94, 0), "fixed-lag": (0, 114, 178)}
 SPARE_COLORS = [(86, 180, 233), (240, 228, 66), (120, 80, 40), (255, 255, 255)]
-# the term costs' colours, the same for every method
+# the term costs' colours, the same for every method, by the term's place in the registry:
+# these first (matplotlib's tab10, the first ten terms' colours as they always were), then
+# term_color's generated hues for any further term
 TERM_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
                (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+# beyond TERM_COLORS: hues a golden angle apart (no two of any number of them the same, and
+# the next as far as it can be from the last), at tab10's typical saturation and value
+GOLDEN_HUE_STEP = (5 ** 0.5 - 1) / 2  # of a turn
+GENERATED_SATURATION, GENERATED_VALUE = 0.65, 0.8
 BONE_RADIUS_M = {"online": 0.012, "smoothed": 0.008, "truth": 0.005}
 JOINT_RADIUS_M = 0.018
 GRID_STEP_M = 0.5
@@ -492,10 +499,22 @@ def _scalars(stream, path: str, values, t_s: np.ndarray,
                         columns=rr.Scalars.columns(scalars=values[ok]))
 
 
+def term_color(k: int) -> tuple[int, int, int]:
+    """The colour of the k-th term (k >= 0): ``TERM_COLORS`` first, then a new hue for each
+    further term."""
+    if k < len(TERM_COLORS):
+        return TERM_COLORS[k]
+    hue = ((k - len(TERM_COLORS)) * GOLDEN_HUE_STEP) % 1.0
+    rgb = colorsys.hsv_to_rgb(hue, GENERATED_SATURATION, GENERATED_VALUE)
+    return tuple(int(round(255 * c)) for c in rgb)
+
+
 def _term_color(term: str) -> tuple[int, int, int]:
+    """A term's colour by its place in the registry; a term the registry does not have (a
+    result written with a plug-in) gets one past the registry's, from its name."""
     names = list(registry.names())
     k = names.index(term) if term in names else len(names) + sum(map(ord, term))
-    return TERM_COLORS[k % len(TERM_COLORS)]
+    return term_color(k)
 
 
 def _log_plots(stream, rec: Recording, est: Estimate, pose, smooth, color) -> None:

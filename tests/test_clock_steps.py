@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from fgposer.estimator.clock_steps import find_clock_steps, lag_track, retime
-from fgposer.estimator.flags import Flag
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.run import Estimator
 from fgposer.estimator.startup import calibrate_causal
+from fgposer.flags import Flag
 from fgposer.imu import load_sensor_layout
 from fgposer.sim.cameras import cameras_for_motion
 from fgposer.sim.faults import clock_step

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from fgposer.errors import FgposerError
-from fgposer.estimator.flags import Flag
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.run import Estimator
+from fgposer.flags import Flag
 from fgposer.geometry import angle_between, quat_wxyz_to_matrix, rotation_z
 from fgposer.imu import load_sensor_layout
 from fgposer.sim.cameras import cameras_for_motion

@@ -9,13 +9,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fgposer.estimator.flags import Flag
 from fgposer.estimator.health import (
     MAX_RESTART_SHARE,
     SENSOR_RESIDUAL_DEG,
     assess,
     health_lines,
 )
+from fgposer.flags import Flag
 from fgposer.geometry import exp_so3, rotation_z
 
 # one worker runs this module (--dist loadgroup): its module fixture (the healthy take and its run)

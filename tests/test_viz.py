@@ -12,7 +12,7 @@ from conftest import SHARED_DATA
 from rerun.chunk import RrdReader
 
 from fgposer import viz
-from fgposer.estimator.flags import Flag
+from fgposer.flags import Flag
 from fgposer.recording import Recording, load_recording, save_recording
 
 PACKAGE = Path(__file__).resolve().parents[1] / "fgposer"

@@ -84,9 +84,12 @@ def foot_confidence(meas: Measurements, f: int, method: MethodConfig,
     return out
 
 
-SHANK_STILL_RATE_RAD_S = 5.0  # a shank turns about a planted ankle (1-3 rad/s in stance),
+SHANK_STILL_RATE_RAD_S = 4.0  # a shank turns about a planted ankle (1-3 rad/s in stance),
 # a swinging one at 5-10 rad/s: the rate falls off to 0 here
-SHANK_STILL_FRAMES = 3  # the ankle's acceleration stays low over this many frames
+SHANK_STILL_FRAMES = 5  # the ankle's acceleration stays low over this many frames ...
+SHANK_STILL_ACC_M_S2 = 2.0  # ... below this (falling off linearly to 0). Tuned on bvh-train/
+# with sparse6 (seed 1, 8 clips): against 3 m/s^2 over 3 frames and 5 rad/s, contact precision
+# 0.84-1.00 -> 0.89-1.00 and the window's mean 18.0 -> 15.7 cm (before any shank contact 16.9)
 
 
 def _world_rate(meas: Measurements, f: int, i: int, dt_s: float) -> np.ndarray | None:
@@ -137,7 +140,7 @@ def foot_stillness(meas: Measurements, f: int, dt_s: float,
             acc = max(ankle_acceleration(meas, g, i, shank_to_ankle[side], dt_s)
                       for g in range(f - SHANK_STILL_FRAMES + 1, f + 1))
             if np.isfinite(acc):
-                out[side] = float(max(0.0, 1.0 - acc / STILL_ACC_M_S2)
+                out[side] = float(max(0.0, 1.0 - acc / SHANK_STILL_ACC_M_S2)
                                   * max(0.0, 1.0 - rate / SHANK_STILL_RATE_RAD_S))
             continue
         if meas.segment_names[i] != f"{side}_ankle":

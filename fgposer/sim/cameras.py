@@ -17,7 +17,7 @@ obliquely from the front left, as TotalCapture's cameras see their subjects.
 
 Rig files (TOML, ``configs/cameras/lab4.toml`` is ``ring_cameras(4)``) are read and written by
 :mod:`fgposer.io.camera_rig`; ``load_camera_rig`` and ``save_camera_rig`` are re-exported here
-for ``fgposer/cli.py``.
+for the command line (``fgposer/cli/``).
 """
 
 from __future__ import annotations

@@ -293,10 +293,13 @@ def test_undisturbed_run_is_the_reference():
     assert base.error_cm.mean() < 10.0
 
 
-@pytest.mark.xfail(reason="issue 24's round: after the right foot's 1 s gap the error no longer "
-                   "returns within the undisturbed run's (recovery NaN, was 0.00 s) since the "
-                   "window's IMU-world heading correction Y(t) and the hold's body fit went in; "
-                   "open, see the stop's closing note", strict=False)
+@pytest.mark.xfail(reason="open (issue 24): after the right foot's 1 s gap the error does not "
+                   "return within the undisturbed run's in 1.5 s (recovery NaN, was 0.00 s). "
+                   "Measured: the whole body shifts +3 cm in x over the gap and +7 cm in the "
+                   "0.2 s after the sensor returns (the ankle snaps back 12 deg and the planted "
+                   "feet carry the shift on), then it decays to +3 cm by 1.5 s; the same with "
+                   "the window's heading correction Y(t) off, so Y(t) is not the cause",
+                   strict=False)
 def test_sensor_out_is_flagged_exactly_while_the_stream_has_a_gap():
     rec, _, calibration, _ = walk_take()
     run, base, recovery, peak, peak_base = _scored("sensor_out")

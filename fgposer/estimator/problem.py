@@ -92,29 +92,22 @@ SHANK_STILL_ACC_M_S2 = 2.0  # ... below this (falling off linearly to 0). Tuned 
 # 0.84-1.00 -> 0.89-1.00 and the window's mean 18.0 -> 15.7 cm (before any shank contact 16.9)
 
 
-def _world_rate(meas: Measurements, f: int, i: int, dt_s: float) -> np.ndarray | None:
-    """The bone's angular velocity (3,) rad/s, world frame, from frame f-1 to f; None where
-    unknown."""
-    if f < 1:
-        return None
-    R0, R1 = meas.R_world_bone[f - 1, i], meas.R_world_bone[f, i]
-    if not (np.isfinite(R0).all() and np.isfinite(R1).all()):
-        return None
-    return log_so3(R1 @ R0.T) / dt_s
-
-
-def ankle_acceleration(meas: Measurements, f: int, i: int, r_bone: np.ndarray,
-                       dt_s: float) -> float:
-    """|a| (m/s^2) of the ankle, from the shank IMU i's gravity-free acceleration moved along
-    the shank by ``r_bone`` (3,) m, bone frame, sensor to ankle: a + alpha x r + w x (w x r),
-    the rates from the orientations of frames f-2..f (NaN where unknown)."""
-    acc = meas.acc_world[f, i]
-    w1, w0 = _world_rate(meas, f, i, dt_s), _world_rate(meas, f - 1, i, dt_s)
-    if w1 is None or w0 is None or not np.isfinite(acc).all():
-        return float("nan")
-    r = meas.R_world_bone[f, i] @ r_bone
-    alpha = (w1 - w0) / dt_s
-    return float(np.linalg.norm(acc + np.cross(alpha, r) + np.cross(w1, np.cross(w1, r))))
+def ankle_accelerations(meas: Measurements, f: int, i: int, r_bone: np.ndarray,
+                        dt_s: float, n: int) -> np.ndarray:
+    """|a| (n,) m/s^2 of the ankle in frames f-n+1..f, from the shank IMU i's gravity-free
+    acceleration moved along the shank by ``r_bone`` (3,) m, bone frame, sensor to ankle:
+    a + alpha x r + w x (w x r), w and alpha from the orientations of each frame and the two
+    before it. NaN where unknown (a missing sample, or before the take's third frame)."""
+    first = f - n + 1
+    if first < 2:
+        return np.full(n, np.nan)
+    R = meas.R_world_bone[first - 2:f + 1, i]  # (n + 2, 3, 3)
+    w = log_so3(R[1:] @ np.swapaxes(R[:-1], -1, -2)) / dt_s  # (n + 1, 3) world frame
+    alpha = np.diff(w, axis=0) / dt_s
+    w = w[1:]
+    r = R[2:] @ r_bone
+    a = meas.acc_world[first:f + 1, i] + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+    return np.linalg.norm(a, axis=-1)
 
 
 def foot_stillness(meas: Measurements, f: int, dt_s: float,
@@ -137,8 +130,8 @@ def foot_stillness(meas: Measurements, f: int, dt_s: float,
             if shank_to_ankle is None or side not in shank_to_ankle or \
                     not meas.has_acc[i] or not np.isfinite(rate):
                 continue
-            acc = max(ankle_acceleration(meas, g, i, shank_to_ankle[side], dt_s)
-                      for g in range(f - SHANK_STILL_FRAMES + 1, f + 1))
+            acc = ankle_accelerations(meas, f, i, shank_to_ankle[side], dt_s,
+                                      SHANK_STILL_FRAMES).max()  # NaN if any is unknown
             if np.isfinite(acc):
                 out[side] = float(max(0.0, 1.0 - acc / SHANK_STILL_ACC_M_S2)
                                   * max(0.0, 1.0 - rate / SHANK_STILL_RATE_RAD_S))

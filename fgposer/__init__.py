@@ -33,7 +33,7 @@ _API = {
     "load_method": "fgposer.estimator.methods", "MethodConfig": "fgposer.estimator.methods",
     "calibrate": "fgposer.estimator.calibration",
     "Estimator": "fgposer.estimator.run", "Estimate": "fgposer.estimator.run",
-    "Flag": "fgposer.estimator.flags",
+    "Flag": "fgposer.flags",
     "metrics": "fgposer.estimator.results", "write_estimate": "fgposer.estimator.results",
     "estimate_methods": "fgposer.pipeline", "load_motion": "fgposer.pipeline",
     "simulate": "fgposer.sim.simulate", "save_simulation": "fgposer.sim.simulate",

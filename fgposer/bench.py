@@ -26,7 +26,7 @@ import numpy as np
 
 import fgposer
 from fgposer.errors import FgposerError
-from fgposer.estimator.flags import Flag
+from fgposer.flags import Flag
 from fgposer.io.atomic import write_text_atomic
 
 if TYPE_CHECKING:

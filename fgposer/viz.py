@@ -49,10 +49,10 @@ from fgposer.body import LAYOUTS, Skeleton, forward_kinematics
 from fgposer.body.kinematics import lowest_point
 from fgposer.camera import Camera, ray_plane_z
 from fgposer.errors import FgposerError
-from fgposer.estimator.problem import FLAG_NAMES
 from fgposer.estimator.results import root_sigma_cm, truth_frames
 from fgposer.estimator.run import Estimate, FrameResult
 from fgposer.factors import registry
+from fgposer.flags import FLAG_NAMES
 from fgposer.geometry import matrix_to_quat_wxyz
 from fgposer.metrics import per_frame_mpjpe_cm
 from fgposer.recording import KeypointTrack, Recording

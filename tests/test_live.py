@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from fgposer.errors import FgposerError
-from fgposer.estimator.flags import Flag
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.run import Estimator
+from fgposer.flags import Flag
 from fgposer.imu import load_sensor_layout
 from fgposer.live.online import LiveState
 from fgposer.live.replay import online_estimator_for, replay, setup_of

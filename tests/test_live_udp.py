@@ -20,7 +20,7 @@ import pytest
 
 from fgposer.body import Skeleton
 from fgposer.errors import FgposerError
-from fgposer.estimator.flags import FLAG_NAMES, Flag
+from fgposer.flags import FLAG_NAMES, Flag
 from fgposer.live import udp
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,9 +29,9 @@ import numpy as np
 
 from fgposer.bench import suite
 from fgposer.body import forward_kinematics
-from fgposer.estimator.flags import FLAG_NAMES, Flag
 from fgposer.estimator.methods import load_method
 from fgposer.estimator.results import truth_frames
+from fgposer.flags import FLAG_NAMES, Flag
 from fgposer.imu import load_sensor_layout
 from fgposer.metrics import orientation_errors_deg
 from fgposer.pipeline import estimate_methods, load_motion

@@ -62,7 +62,7 @@ def add_parser(subparsers, parents) -> None:
 
 
 def _flag_summary(est, output: str) -> str | None:
-    from fgposer.estimator.flags import FLAG_NAMES
+    from fgposer.flags import FLAG_NAMES
 
     flagged = int((est.flags != 0).sum())
     if not flagged:

@@ -36,8 +36,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from fgposer.body import forward_kinematics
-from fgposer.estimator.flags import Flag
 from fgposer.factors.joint_limits import rom_residual
+from fgposer.flags import Flag
 
 # ---------------------------------------------------------------- thresholds (measured)
 # restarts: the limit

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from fgposer.body import forward_kinematics
-from fgposer.estimator.problem import FLAG_NAMES
 from fgposer.estimator.run import Estimate
+from fgposer.flags import FLAG_NAMES
 from fgposer.geometry import matrix_to_quat_wxyz
 from fgposer.io.npz import save_npz
 from fgposer.metrics import evaluate

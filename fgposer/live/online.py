@@ -29,7 +29,6 @@ from fgposer.body import Skeleton
 from fgposer.camera import Camera
 from fgposer.errors import FgposerError
 from fgposer.estimator.calibration import Calibration
-from fgposer.estimator.flags import Flag
 from fgposer.estimator.measurements import (
     GRAVITY_WORLD_M_S2,
     Measurements,
@@ -39,6 +38,7 @@ from fgposer.estimator.measurements import (
 from fgposer.estimator.methods import MethodConfig
 from fgposer.estimator.run import Estimator
 from fgposer.estimator.startup import LiveState, Startup, default_reference, needs_stamp
+from fgposer.flags import Flag
 from fgposer.geometry import quat_wxyz_to_matrix, slerp_wxyz
 from fgposer.imu import nominal_sensor_position
 from fgposer.recording import ImuStream, KeypointTrack, Recording, Subject

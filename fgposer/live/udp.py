@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from fgposer.errors import FgposerError
-from fgposer.estimator.flags import FLAG_NAMES
+from fgposer.flags import FLAG_NAMES
 
 SCHEMA_VERSION = 1
 INPUT_TYPES = ("imu", "keypoints")
@@ -635,7 +635,7 @@ def hello_message(joint_names: Sequence[str], dof_names: Sequence[str], method: 
 
 def flag_list(flags: int | Iterable[str], names: Mapping[int, str] = FLAG_NAMES) -> list[str]:
     """Flag names from a bit field (``names``: {bit: name}, by default the estimator's
-    :data:`~fgposer.estimator.flags.FLAG_NAMES`), in bit order; a list of names is kept."""
+    :data:`~fgposer.flags.FLAG_NAMES`), in bit order; a list of names is kept."""
     if isinstance(flags, numbers.Integral) and not isinstance(flags, bool):
         bits = int(flags)
         if bits < 0:

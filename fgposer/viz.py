@@ -616,7 +616,9 @@ def _log_estimate(stream, rec: Recording, est: Estimate, stride: int, color,
     _contact_styles(stream, est.method)
     _log_contacts(stream, est, pose, frames)
     if est.measurements is not None:
+        F = len(est.t_s)  # a partial estimate (interrupted) covers the recording's first F
         for cam_name, (uv, kp_conf) in est.measurements.keypoints.items():
+            uv, kp_conf = uv[:F], kp_conf[:F]
             _log_camera_2d(stream, rec, est, pose, frames, cam_name, uv, kp_conf, color)
             _log_ankle_targets(stream, rec, est, pose, frames, cam_name, uv, kp_conf)
     _log_plots(stream, rec, est, pose, smooth, color)

@@ -56,6 +56,17 @@ def test_an_interrupted_run_keeps_the_frames_done(take, method, tmp_path):
         assert npz["T_world_pelvis_online"].shape == (400, 4, 4)
 
 
+def test_an_interrupted_run_writes_its_timeline(take, tmp_path):
+    """The timeline of a partial estimate: every camera's 2D view on the frames done (the
+    keypoints cover the whole take; the estimate, its first 120 frames)."""
+    from fgposer.viz import write_timeline
+
+    est = Estimator(take, load_method("fixed-lag")).run(_stop_at(120))
+    assert est.partial and len(est.t_s) == 120
+    path = write_timeline(tmp_path / "timeline.rrd", take, [est], stride=10)
+    assert path.stat().st_size > 0
+
+
 def test_a_whole_run_is_not_partial(take, tmp_path):
     est = Estimator(take, load_method("full")).run()
     assert not est.partial
